@@ -1,1 +1,17 @@
-py.install_sources(['__init__.py'], subdir: 'gpmtree')
+# Pure-Python part of the package (listed explicitly, as SciPy does).
+py.install_sources([
+    '__init__.py', '__main__.py', 'cli.py', 'driver.py', 'ghosts.py', 'ics.py', 'integrate.py',
+    'kernels.py', 'log.py', 'neighbours.py', 'particles.py', 'scene.py', 'timestep.py', 'tree.py',
+    'units.py',
+  ], subdir: 'gpmtree')
+py.install_sources(['analysis/__init__.py', 'analysis/riemann.py', 'analysis/simplewave.py'],
+  subdir: 'gpmtree/analysis')
+py.install_sources(['io/__init__.py', 'io/snapshot.py'], subdir: 'gpmtree/io')
+py.install_sources(['parallel/__init__.py', 'parallel/comm.py'], subdir: 'gpmtree/parallel')
+py.install_sources(['problems/__init__.py', 'problems/base.py', 'problems/soundwave.py',
+    'problems/sod.py', 'problems/steepening.py'],
+  subdir: 'gpmtree/problems')
+py.install_sources(['schemes/__init__.py', 'schemes/base.py', 'schemes/gpm.py', 'schemes/sph.py'],
+  subdir: 'gpmtree/schemes')
+# The scene files travel with the package, so `gpmtree list/run` work from any folder.
+install_subdir('../runs', install_dir: py.get_install_dir() / 'gpmtree')

@@ -1,5 +1,81 @@
+!> f2py-visible entry points of the physics kernels (thin wrappers; the work is in the modules
+!> gpm_gpm and gpm_sph).  Explicit-shape arrays only; CSR lists are 0-based (offsets int64,
+!> indices int32).  Arrays are (ndim, n) Fortran-ordered: column i is particle i.
+
 subroutine api_version(v)
   implicit none
   integer, intent(out) :: v
   v = 1
 end subroutine api_version
+
+subroutine gpm_nbasis_api(ndim, order, nb)
+  use gpm_gpm, only: nbasis
+  implicit none
+  integer, intent(in) :: ndim, order
+  integer, intent(out) :: nb
+  nb = nbasis(ndim, order)
+end subroutine gpm_nbasis_api
+
+subroutine gpm_fit_api(ndim, ntot, nloc, order, pos, mass, h, nf, f, nnz, offsets, indices, &
+                       rcond_min, value, grad, lap, nfall, nfail)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_fit_fields
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc, order, nf
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), f(nf, ntot), rcond_min
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: value(nf, nloc), grad(ndim, nf, nloc), lap(nf, nloc)
+  integer, intent(out) :: nfall, nfail
+  call gpm_fit_fields(ndim, ntot, nloc, order, pos, mass, h, nf, f, nnz, offsets, indices, &
+                      rcond_min, value, grad, lap, nfall, nfail)
+end subroutine gpm_fit_api
+
+subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
+                         alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_hydro
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc, order
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(in) :: alpha, beta, eps, rcond_min
+  real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+  integer(i4), intent(out) :: nneigh(nloc)
+  integer, intent(out) :: nfall, nfail
+  call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
+                 alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
+end subroutine gpm_hydro_api
+
+subroutine sph_density_api(ndim, ntot, nloc, pos, mass, h, nnz, offsets, indices, rho, nneigh)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_sph, only: sph_density
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: rho(nloc)
+  integer(i4), intent(out) :: nneigh(nloc)
+  call sph_density(ndim, ntot, nloc, pos, mass, h, nnz, offsets, indices, rho, nneigh)
+end subroutine sph_density_api
+
+subroutine sph_forces_api(ndim, ntot, nloc, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
+                          alpha, beta, acc, de, snn, vrel)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_sph, only: sph_forces
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(in) :: alpha, beta
+  real(dp), intent(out) :: acc(ndim, nloc), de(nloc), snn(nloc), vrel(nloc)
+  call sph_forces(ndim, ntot, nloc, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
+                  alpha, beta, acc, de, snn, vrel)
+end subroutine sph_forces_api

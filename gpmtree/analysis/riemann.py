@@ -193,4 +193,4 @@ def exact_riemann(x: np.ndarray, t: float, left: State, right: State, gamma: flo
     rho = np.where(mask, rho_l, rho_r).reshape(xa.shape)
     vel = np.where(mask, v_l, v_r).reshape(xa.shape)
     prs = np.where(mask, p_l, p_r).reshape(xa.shape)
-    return {"rho": rho, "v": vel, "p": prs, "u": prs / ((gamma - 1.0) * rho)}
+    return {"rho": rho, "v": vel, "p": prs, "u": np.asarray(prs / ((gamma - 1.0) * rho))}

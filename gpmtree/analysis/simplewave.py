@@ -53,13 +53,15 @@ def _check_params(gamma: float, rho0: float, c0: float) -> None:
 def _state_from_velocity(v: np.ndarray, gamma: float, rho0: float,
                          c0: float) -> dict[str, np.ndarray]:
     """Simple-wave thermodynamic state for velocity v (J- = -2 c0/(gamma-1))."""
-    c = c0 + 0.5 * (gamma - 1.0) * v
+    v = np.asarray(v, dtype=float)
+    c = np.asarray(c0 + 0.5 * (gamma - 1.0) * v)
     if np.any(c <= 0.0):
         raise ValueError("amplitude too large: sound speed c = c0 + (gamma-1)/2 v <= 0")
     rho = rho0 * (c / c0) ** (2.0 / (gamma - 1.0))
     p0 = rho0 * c0**2 / gamma
     p = p0 * (rho / rho0) ** gamma
-    return {"rho": rho, "v": v, "p": p, "u": p / ((gamma - 1.0) * rho), "c": c}
+    u = p / ((gamma - 1.0) * rho)
+    return {"rho": np.asarray(rho), "v": v, "p": np.asarray(p), "u": np.asarray(u), "c": c}
 
 
 def simple_wave_ic(x: np.ndarray, amplitude: float, gamma: float, rho0: float = 1.0,
@@ -85,13 +87,18 @@ def _solve_label_shift(phase: np.ndarray, a: float, k: float) -> np.ndarray:
     eta = xi - (x - c0 t) is the offset of the characteristic label and
     a = (gamma+1)/2 A c0 t. h' = 1 + a k cos(...) > 0 while |a| k < 1 (t < t_s), and
     h(-|a|) <= 0 <= h(|a|), so [-|a|, |a|] brackets the unique root. Newton steps
-    that leave the bracket are replaced by bisection.
+    that leave the bracket are replaced by bisection. A point is converged when its
+    step is below 1e-14 L or when h is at rounding level (near t_s, where h' -> 0,
+    the step cannot get smaller than rounding/h'); the characteristic-relation
+    residual is then |v - v0(x - lambda t)| <= |A| c0 k |h| ~ 1e-15 |A| c0.
     """
     half = abs(a)
+    length = 2.0 * np.pi / k
     lo = np.full_like(phase, -half)
     hi = np.full_like(phase, half)
     eta = -a * np.sin(k * phase)  # first-order (small-amplitude) guess
-    tol = _TOL * max(2.0 * np.pi / k, half)
+    step_tol = _TOL * length
+    h_tol = 16.0 * np.finfo(float).eps * half * (1.0 + k * length)
     for _ in range(_MAXITER):
         arg = k * (phase + eta)
         h = eta + a * np.sin(arg)
@@ -100,11 +107,11 @@ def _solve_label_shift(phase: np.ndarray, a: float, k: float) -> np.ndarray:
         lo = np.where(h <= 0.0, eta, lo)
         with np.errstate(divide="ignore", invalid="ignore"):
             newton = eta - h / dh
-        bad = ~((newton > lo) & (newton < hi)) | ~(dh > 0.0)
+        bad = ~((newton >= lo) & (newton <= hi)) | ~(dh > 0.0)
         eta_new = np.where(bad, 0.5 * (lo + hi), newton)
-        step = np.max(np.abs(eta_new - eta), initial=0.0)
-        eta = eta_new
-        if step <= tol:
+        done = (np.abs(eta_new - eta) <= step_tol) | (np.abs(h) <= h_tol)
+        eta = np.where(done & (np.abs(h) <= h_tol), eta, eta_new)
+        if np.all(done):
             return eta
     raise RuntimeError("simple-wave characteristic solve did not converge")
 

@@ -1,0 +1,307 @@
+!> Gradient Particle MHD (Maron & Howes 2003): weighted least-squares polynomial fits around
+!> each particle and the hydrodynamic right-hand sides built on them.
+!>
+!> Fit (sec. 2.2, eqs. 2-5): around particle i, with u = (x_j - x_i)/h_i and weights
+!> w_j = m_j W(r_ij, h_i) (eq. 11, the Gaussian truncated at h_i; its normalisation cancels),
+!> minimise sum_j w_j (f_j - f_i - sum_a c_a phi_a(u_j))^2 over the hierarchical monomial basis
+!> phi = (1, u_x, u_y, u_z, [u_x^2, u_y^2, u_z^2, u_x u_y, u_x u_z, u_y u_z, [cubics]]).
+!> Fitting f_j - f_i instead of f_j only shifts the constant coefficient (eq. 2's A_0) and keeps
+!> the sums free of cancellation.  The normal matrix M_ab = sum w phi_a phi_b is the paper's
+!> 4x4 / 10x10 / 20x20 (3-D) or 3x3 / 6x6 / 10x10 (2-D); it is factored once per particle
+!> (Cholesky, gpm_linalg) and back-substituted for every field.  Then
+!>   value_i = f_i + c_1,  grad_d f = c_{1+d}/h_i,  lap f = 2 sum_d c_{dd}/h_i^2 (order >= 2).
+!> Fallback, counted: if the scaled matrix is not positive definite or its condition estimate
+!> is below rcond_min, the particle drops to first order (the leading (ndim+1) block of the same
+!> matrix); if that fails too its gradients are zero and it is counted as failed.
+!>
+!> Hydrodynamics (sec. 3.1-3.2): eqs. (6), (8), (9), (17) with artificial viscosity (14)-(16):
+!>   dv_i/dt = -grad(P + q)/rho_i,  drho_i/dt = -rho_i div v,
+!>   de_i/dt = -(P_i + qbar_i)/rho_i div v.
+!> The viscous pressure q_ij of each approaching neighbour j is eq. (14) with the pairwise
+!> divergence D_ij = (v_i - v_j).(x_i - x_j)/(r_ij^2 + (eps h_i)^2/4) of eq. (16):
+!>   q_ij = rho_ij (-alpha h_i c_ij D_ij + beta h_i^2 D_ij^2) if D_ij < 0, else 0,
+!> with rho_ij = (rho_i + rho_j)/2 and c_ij = (c_i + c_j)/2 (q_ii = 0).  grad q is fitted with
+!> the same factorisation.  The matching heating uses qbar_i, the kernel-weighted mean of the
+!> q_ij, so that the work of the viscous force, int v.grad q dV = -int q div v dV, returns to the
+!> internal energy (total energy is then conserved to the accuracy of the fits).
+module gpm_gpm
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_linalg, only: spd_factor, spd_solve
+  implicit none
+  private
+  public :: nbasis, gpm_fit_fields, gpm_hydro, max_row
+
+contains
+
+  !> Number of monomials of total degree <= order in ndim variables: C(ndim+order, order).
+  pure integer function nbasis(ndim, order) result(nb)
+    integer, intent(in) :: ndim, order
+    select case (ndim)
+    case (1)
+      nb = order + 1
+    case (2)
+      nb = (order + 1)*(order + 2)/2
+    case default
+      nb = (order + 1)*(order + 2)*(order + 3)/6
+    end select
+  end function nbasis
+
+  !> Longest CSR row (sizes the per-call work arrays).
+  pure integer function max_row(nq, offsets) result(m)
+    integer, intent(in) :: nq
+    integer(i8), intent(in) :: offsets(nq + 1)
+    integer :: i
+    m = 1
+    do i = 1, nq
+      m = max(m, int(offsets(i + 1) - offsets(i)))
+    end do
+  end function max_row
+
+  !> Basis columns phi(1:nn, a) from scaled offsets u(1:nn, d).  Order of the terms: 1; linear
+  !> x, y, z; squares x^2, y^2, z^2; cross terms xy, xz, yz; cubes x^3, y^3, z^3; then
+  !> x^2 y, x^2 z, y^2 x, y^2 z, z^2 x, z^2 y, xyz (fewer in lower dimension).
+  pure subroutine fill_basis(ndim, order, nn, ld, u, phi)
+    integer, intent(in) :: ndim, order, nn, ld
+    real(dp), intent(in) :: u(ld, ndim)
+    real(dp), intent(inout) :: phi(ld, *)
+    integer :: a, d, e, f
+
+    phi(1:nn, 1) = 1.0_dp
+    do d = 1, ndim
+      phi(1:nn, 1 + d) = u(1:nn, d)
+    end do
+    if (order < 2) return
+    a = ndim + 1
+    do d = 1, ndim
+      a = a + 1
+      phi(1:nn, a) = u(1:nn, d)*u(1:nn, d)
+    end do
+    do d = 1, ndim
+      do e = d + 1, ndim
+        a = a + 1
+        phi(1:nn, a) = u(1:nn, d)*u(1:nn, e)
+      end do
+    end do
+    if (order < 3) return
+    do d = 1, ndim
+      a = a + 1
+      phi(1:nn, a) = u(1:nn, d)**3
+    end do
+    do d = 1, ndim
+      do e = 1, ndim
+        if (e == d) cycle
+        a = a + 1
+        phi(1:nn, a) = u(1:nn, d)*u(1:nn, d)*u(1:nn, e)
+      end do
+    end do
+    if (ndim == 3) then
+      a = a + 1
+      phi(1:nn, a) = u(1:nn, 1)*u(1:nn, 2)*u(1:nn, 3)
+    end if
+    f = a   ! f == nbasis(ndim, order)
+  end subroutine fill_basis
+
+  !> Weighted least-squares fit of nf fields df(1:nn, :) at one particle.  Returns the
+  !> coefficients coef(1:nb, :) of the order actually used (coefficients above it are zero),
+  !> used_order (0 = failed) and the condition estimate.
+  pure subroutine fit_particle(ndim, order, nn, ld, u, w, nf, df, rcond_min, phi, wphi, m, dsc, &
+                               coef, used_order, rcond)
+    integer, intent(in) :: ndim, order, nn, ld, nf
+    real(dp), intent(in) :: u(ld, ndim), w(ld), df(ld, nf), rcond_min
+    real(dp), intent(inout) :: phi(ld, *), wphi(ld, *), m(20, 20), dsc(20)
+    real(dp), intent(out) :: coef(20, nf)
+    integer, intent(out) :: used_order
+    real(dp), intent(out) :: rcond
+    integer :: nb, a, b, f, ord
+    logical :: ok
+    real(dp) :: m0(20, 20)
+
+    nb = nbasis(ndim, order)
+    call fill_basis(ndim, order, nn, ld, u, phi)
+    do a = 1, nb
+      wphi(1:nn, a) = w(1:nn)*phi(1:nn, a)
+    end do
+    do b = 1, nb
+      do a = b, nb
+        m0(a, b) = dot_product(wphi(1:nn, a), phi(1:nn, b))
+      end do
+    end do
+    ord = order
+    do
+      nb = nbasis(ndim, ord)
+      m(1:nb, 1:nb) = m0(1:nb, 1:nb)
+      call spd_factor(nb, 20, m, dsc, rcond, ok)
+      if (ok .and. rcond >= rcond_min) exit
+      if (ord == 1) then
+        used_order = 0
+        coef = 0.0_dp
+        return
+      end if
+      ord = 1
+    end do
+    used_order = ord
+    coef = 0.0_dp
+    do f = 1, nf
+      do a = 1, nb
+        coef(a, f) = dot_product(wphi(1:nn, a), df(1:nn, f))
+      end do
+    end do
+    call spd_solve(nb, 20, m, dsc, nf, 20, coef)
+  end subroutine fit_particle
+
+  !> Gather the neighbours j of particle i inside its own sphere r_ij < h_i.
+  pure subroutine gather(ndim, ntot, i, pos, mass, hi, k0, k1, indices, ld, nn, jl, u, w, r2l)
+    integer, intent(in) :: ndim, ntot, i, ld
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), hi
+    integer(i8), intent(in) :: k0, k1
+    integer(i4), intent(in) :: indices(*)
+    integer, intent(out) :: nn
+    integer, intent(out) :: jl(ld)
+    real(dp), intent(out) :: u(ld, ndim), w(ld), r2l(ld)
+    integer(i8) :: k
+    integer :: j, d
+    real(dp) :: dx(3), r2, h2, invh
+
+    h2 = hi*hi
+    invh = 1.0_dp/hi
+    nn = 0
+    do k = k0 + 1, k1
+      j = indices(k) + 1
+      r2 = 0.0_dp
+      do d = 1, ndim
+        dx(d) = pos(d, j) - pos(d, i)
+        r2 = r2 + dx(d)*dx(d)
+      end do
+      if (r2 >= h2) cycle
+      nn = nn + 1
+      jl(nn) = j
+      r2l(nn) = r2
+      do d = 1, ndim
+        u(nn, d) = dx(d)*invh
+      end do
+      w(nn) = mass(j)*exp(-4.0_dp*r2/h2)
+    end do
+  end subroutine gather
+
+  !> GPM fits of nf fields f(nf, ntot) at the nloc local particles: value (the fitted value at
+  !> the particle), gradient and Laplacian (zero at first order).  Used for the first-order GPM
+  !> average that smooths initial discontinuities (sec. 5), for tests, and later for b.
+  subroutine gpm_fit_fields(ndim, ntot, nloc, order, pos, mass, h, nf, f, nnz, offsets, indices, &
+                            rcond_min, value, grad, lap, nfall, nfail)
+    integer, intent(in) :: ndim, ntot, nloc, order, nf
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), f(nf, ntot), rcond_min
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz)
+    real(dp), intent(out) :: value(nf, nloc), grad(ndim, nf, nloc), lap(nf, nloc)
+    integer, intent(out) :: nfall, nfail
+    integer :: ld, i, nn, q, d, uo, nb1
+    integer, allocatable :: jl(:)
+    real(dp), allocatable :: u(:, :), w(:), r2l(:), df(:, :), phi(:, :), wphi(:, :)
+    real(dp) :: m(20, 20), dsc(20), coef(20, nf), rc
+
+    ld = max_row(nloc, offsets)
+    allocate (jl(ld), u(ld, ndim), w(ld), r2l(ld), df(ld, nf), phi(ld, 20), wphi(ld, 20))
+    nfall = 0
+    nfail = 0
+    nb1 = ndim + 1
+    do i = 1, nloc
+      call gather(ndim, ntot, i, pos, mass, h(i), offsets(i), offsets(i + 1), indices, ld, nn, jl, u, w, r2l)
+      do q = 1, nf
+        df(1:nn, q) = f(q, jl(1:nn)) - f(q, i)
+      end do
+      call fit_particle(ndim, order, nn, ld, u, w, nf, df, rcond_min, phi, wphi, m, dsc, coef, uo, rc)
+      if (uo < order) nfall = nfall + 1
+      if (uo == 0) nfail = nfail + 1
+      do q = 1, nf
+        value(q, i) = f(q, i) + coef(1, q)
+        do d = 1, ndim
+          grad(d, q, i) = coef(1 + d, q)/h(i)
+        end do
+        lap(q, i) = 0.0_dp
+        if (uo >= 2) lap(q, i) = 2.0_dp*sum(coef(nb1 + 1:nb1 + ndim, q))/(h(i)*h(i))
+      end do
+    end do
+  end subroutine gpm_fit_fields
+
+  !> GPM hydrodynamic right-hand sides for the nloc local particles (see the module header).
+  !> pos, vel, mass, rho, pres, cs, h cover local particles and ghosts (ntot); the CSR lists
+  !> hold each local particle's neighbours within at least h_i (a list with a skin is fine).
+  !> Outputs: acc (dv/dt), drho (drho/dt), de (de/dt, e the specific internal energy), divv;
+  !> for the time step: snn (distance to the nearest other particle), vrel (speed relative to
+  !> it), nneigh (neighbours within h_i, self excluded); fit statistics nfall, nfail.
+  subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
+                       alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
+    integer, intent(in) :: ndim, ntot, nloc, order
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz)
+    real(dp), intent(in) :: alpha, beta, eps, rcond_min
+    real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+    integer(i4), intent(out) :: nneigh(nloc)
+    integer, intent(out) :: nfall, nfail
+    integer :: ld, i, j, nn, k, d, uo, nf, kmin
+    integer, allocatable :: jl(:)
+    real(dp), allocatable :: u(:, :), w(:), r2l(:), df(:, :), phi(:, :), wphi(:, :)
+    real(dp) :: m(20, 20), dsc(20), coef(20, 3 + 2), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2
+
+    nf = ndim + 2      ! fields: P, q, v_1..v_ndim
+    ld = max_row(nloc, offsets)
+    allocate (jl(ld), u(ld, ndim), w(ld), r2l(ld), df(ld, nf), phi(ld, 20), wphi(ld, 20))
+    nfall = 0
+    nfail = 0
+    do i = 1, nloc
+      hi = h(i)
+      call gather(ndim, ntot, i, pos, mass, hi, offsets(i), offsets(i + 1), indices, ld, nn, jl, u, w, r2l)
+      soft2 = 0.25_dp*(eps*hi)**2
+      r2min = huge(1.0_dp)
+      kmin = 0
+      nneigh(i) = 0
+      do k = 1, nn
+        j = jl(k)
+        df(k, 1) = pres(j) - pres(i)
+        vdotr = 0.0_dp
+        do d = 1, ndim
+          df(k, 2 + d) = vel(d, j) - vel(d, i)
+          vdotr = vdotr + df(k, 2 + d)*u(k, d)
+        end do
+        ! (v_i - v_j).(x_i - x_j) = (v_j - v_i).(x_j - x_i) = h_i * sum(dv*u)
+        dd = hi*vdotr/(r2l(k) + soft2)
+        qij = 0.0_dp
+        if (dd < 0.0_dp) qij = 0.5_dp*(rho(i) + rho(j))*(-alpha*hi*0.5_dp*(cs(i) + cs(j))*dd + beta*hi*hi*dd*dd)
+        df(k, 2) = qij
+        if (j /= i .and. r2l(k) > 0.0_dp) then
+          nneigh(i) = nneigh(i) + 1
+          if (r2l(k) < r2min) then
+            r2min = r2l(k)
+            kmin = k
+          end if
+        end if
+      end do
+      call fit_particle(ndim, order, nn, ld, u, w, nf, df, rcond_min, phi, wphi, m, dsc, coef, uo, rc)
+      if (uo < order) nfall = nfall + 1
+      if (uo == 0) nfail = nfail + 1
+      qbar = dot_product(w(1:nn), df(1:nn, 2))/sum(w(1:nn))
+      divv(i) = 0.0_dp
+      do d = 1, ndim
+        acc(d, i) = -(coef(1 + d, 1) + coef(1 + d, 2))/(hi*rho(i))
+        divv(i) = divv(i) + coef(1 + d, 2 + d)/hi
+      end do
+      drho(i) = -rho(i)*divv(i)
+      de(i) = -(pres(i) + qbar)/rho(i)*divv(i)
+      if (kmin > 0) then
+        snn(i) = sqrt(r2min)
+        dv2 = 0.0_dp
+        do d = 1, ndim
+          dv2 = dv2 + df(kmin, 2 + d)**2
+        end do
+        vrel(i) = sqrt(dv2)
+      else
+        snn(i) = hi
+        vrel(i) = 0.0_dp
+      end if
+    end do
+  end subroutine gpm_hydro
+
+end module gpm_gpm

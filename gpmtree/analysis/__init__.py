@@ -1,0 +1,1 @@
+"""Reference solutions, error measures and plots."""

@@ -1,0 +1,113 @@
+"""Typed Python face of the compiled kernels (gpmtree._kernels).
+
+Every array crossing into Fortran is checked here to be float64/int32/int64 and Fortran-
+contiguous, so f2py never makes a silent copy (or, worse, a float32 one).  Arrays are
+(ndim, n) with column i particle i; CSR lists are 0-based (offsets int64, indices int32).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpmtree import _kernels as _k
+
+F64 = np.dtype(np.float64)
+I32 = np.dtype(np.int32)
+I64 = np.dtype(np.int64)
+
+#: A fit whose scaled moment matrix has an estimated reciprocal condition number below this
+#: falls back to first order (see fortran/gpm.f90).  1e-12 leaves 4 digits of 16 in the solve.
+RCOND_MIN = 1.0e-12
+
+
+def check(name: str, a: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """Raise TypeError unless a is a Fortran-contiguous array of dtype (no copy at the call)."""
+    if not isinstance(a, np.ndarray):
+        raise TypeError(f"{name}: expected a numpy array, got {type(a).__name__}")
+    if a.dtype != dtype:
+        raise TypeError(f"{name}: expected dtype {dtype}, got {a.dtype}")
+    if not a.flags.f_contiguous:
+        raise TypeError(f"{name}: array must be Fortran-contiguous")
+    return a
+
+
+def nbasis(ndim: int, order: int) -> int:
+    """Size of the GPM moment matrix: C(ndim + order, order)."""
+    return int(_k.gpm_nbasis_api(ndim, order))
+
+
+@dataclass(frozen=True)
+class FitResult:
+    value: np.ndarray  # (nf, nloc) fitted value at each particle
+    grad: np.ndarray  # (ndim, nf, nloc)
+    lap: np.ndarray  # (nf, nloc), zero at first order
+    nfall: int  # particles that dropped to first order
+    nfail: int  # particles with no usable fit (gradients zero)
+
+
+def gpm_fit(
+    order: int,
+    pos: np.ndarray,
+    mass: np.ndarray,
+    h: np.ndarray,
+    fields: np.ndarray,
+    offsets: np.ndarray,
+    indices: np.ndarray,
+    rcond_min: float = RCOND_MIN,
+) -> FitResult:
+    """GPM least-squares fits of fields (nf, ntot) at the len(offsets)-1 local particles."""
+    for n, a, t in (("pos", pos, F64), ("mass", mass, F64), ("h", h, F64), ("fields", fields, F64),
+                    ("offsets", offsets, I64), ("indices", indices, I32)):
+        check(n, a, t)
+    value, grad, lap, nfall, nfail = _k.gpm_fit_api(order, pos, mass, h, fields, offsets, indices, rcond_min)
+    return FitResult(value, grad, lap, int(nfall), int(nfail))
+
+
+@dataclass(frozen=True)
+class HydroRates:
+    """Right-hand sides for the local particles plus what the time step needs."""
+
+    acc: np.ndarray  # (ndim, nloc)
+    drho: np.ndarray | None  # (nloc,), None when density is not evolved (SPH sums it)
+    du: np.ndarray  # (nloc,) d(specific internal energy)/dt
+    snn: np.ndarray  # distance to the nearest other particle
+    vrel: np.ndarray  # speed relative to that particle
+    nneigh: np.ndarray | None  # neighbours inside h_i (self excluded)
+    nfall: int = 0
+    nfail: int = 0
+
+
+def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta, eps,
+              rcond_min: float = RCOND_MIN) -> HydroRates:
+    """GPM hydrodynamics (eqs. 6, 8, 9, 14-17 of Maron & Howes 2003); see fortran/gpm.f90."""
+    for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
+                 ("cs", cs), ("h", h)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    acc, drho, de, _divv, snn, vrel, nn, nfall, nfail = _k.gpm_hydro_api(
+        order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta, eps, rcond_min)
+    return HydroRates(acc, drho, de, snn, vrel, nn, int(nfall), int(nfail))
+
+
+def sph_density(pos, mass, h, offsets, indices) -> tuple[np.ndarray, np.ndarray]:
+    """Summed SPH density (B2) and neighbour counts over a gather list."""
+    for n, a in (("pos", pos), ("mass", mass), ("h", h)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    rho, nn = _k.sph_density_api(pos, mass, h, offsets, indices)
+    return rho, nn
+
+
+def sph_forces(pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta) -> HydroRates:
+    """Reference SPH forces and heating (B3-B5, B7) over a symmetric list."""
+    for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
+                 ("cs", cs), ("h", h)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    acc, de, snn, vrel = _k.sph_forces_api(pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta)
+    return HydroRates(acc, None, de, snn, vrel, None)

@@ -1,0 +1,54 @@
+"""Neighbour lists with a skin, reused between tree rebuilds.
+
+A list is built from the tree with search radius R_i = h_i (1 + skin) over all particles
+(local + ghost), for the local particles only ("gather": r_ij < R_i; "symmetric":
+r_ij < max(R_i, R_j), which SPH's symmetrised forces need).  Kernels filter r_ij < h_i
+themselves, so a list stays exact while no pair can have entered a sphere since the build.
+
+Validity check (sufficient): every pair's separation changed by at most 2 d_max, d_max the
+largest displacement of any particle since the build (ghosts move with their sources), so the
+list holds while h_i + 2 (d_max + margin) <= R_i for every particle, margin covering the motion
+within the coming step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpmtree.particles import Particles
+from gpmtree.tree import Tree, build_tree, kth_distances, neighbours
+
+
+@dataclass
+class NeighbourList:
+    offsets: np.ndarray  # (nloc + 1,) int64
+    indices: np.ndarray  # (nnz,) int32
+    mode: str
+    radius: np.ndarray  # (nloc,) search radius of the build
+    pos0: np.ndarray  # (ndim, nloc) positions at the build
+
+    @property
+    def nnz(self) -> int:
+        return int(self.indices.size)
+
+    def valid(self, p: Particles, margin: float = 0.0) -> bool:
+        n = p.nloc
+        d = p.pos[:, :n] - self.pos0
+        dmax = float(np.sqrt(np.max(np.sum(d * d, axis=0)))) if n else 0.0
+        return bool(np.all(p.h[:n] + 2.0 * (dmax + margin) <= self.radius))
+
+
+def build_neighbour_list(p: Particles, mode: str, skin: float) -> tuple[Tree, NeighbourList]:
+    rad = np.ascontiguousarray(p.h * (1.0 + skin))
+    tree = build_tree(p.pos, rad)
+    off, idx = neighbours(tree, p.pos, rad, p.nloc, mode=mode)
+    return tree, NeighbourList(off, idx, mode, rad[: p.nloc].copy(), p.pos[:, : p.nloc].copy())
+
+
+def smoothing_for_count(p: Particles, k: int) -> np.ndarray:
+    """h_i halfway between the k-th and (k+1)-th nearest other particle: exactly k inside."""
+    tree = build_tree(p.pos, np.ascontiguousarray(p.h))
+    dk, dk1 = kth_distances(tree, p.pos, p.nloc, k, np.ascontiguousarray(p.h[: p.nloc]))
+    return 0.5 * (dk + dk1)

@@ -1,0 +1,38 @@
+"""Problem generators, one module per problem, found by listing this folder.
+
+Each module provides (fixed hooks, after Athena++'s pgen):
+  PARAMS: dict[str, scene.Key]                 the keys of the scene's [problem] section
+  DESCRIPTION: str                             one line
+  initial_conditions(scene) -> Setup           particle positions, volumes and fields
+  reference(scene, x, t) -> dict[str, array]   the exact / reference answer at positions x
+  errors(scene, state, t) -> dict[str, float]  error figures against the reference
+  plot(scene, records, path) -> None           the paper's figure, redrawn
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from types import ModuleType
+
+from gpmtree.problems.base import ProblemModule, Setup, State
+
+_SKIP = {"base"}
+
+
+def known_problems() -> list[str]:
+    return sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name not in _SKIP)
+
+
+def get_problem(name: str) -> ModuleType:
+    if name not in known_problems():
+        raise KeyError(name)
+    return importlib.import_module(f"gpmtree.problems.{name}")
+
+
+def problem_schema(name: str):
+    """[problem] schema of a problem, for gpmtree.scene validation."""
+    return get_problem(name).PARAMS
+
+
+__all__ = ["ProblemModule", "Setup", "State", "get_problem", "known_problems", "problem_schema"]

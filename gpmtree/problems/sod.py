@@ -1,0 +1,139 @@
+"""Sod shock tube (Sod 1978; Maron & Howes 2003 sec. 4.4, fig. 11; exact Riemann solution).
+
+The tube runs along x in a periodic box [-1, 1) (times redundant directions): left state
+(rho, p) = (1, 1) on [-1, 0), right state (0.125, 0.1) on [0, 1), gamma from the scene (1.4
+as in Sod's paper).  Periodicity puts a second, mirrored interface at x = +-1 whose waves stay
+out of the measured region |x| < 0.5 until t ~ 0.28 (shock speed 1.75 from x = 1; rarefaction
+head c_L = 1.18 from x = -1), so the comparison with the exact solution is clean for
+t <= 0.25.  GPM particles are a uniform lattice with masses rho V (density is a particle
+property, sec. 3.1); SPH needs equal-mass particles, so its lattice is coarser on the right by
+(rho_L/rho_R)^(1/d) per axis.  Initial discontinuities are smoothed with the first-order GPM
+average (sec. 5, problem.smooth = f_sm).
+
+Errors (against gpmtree.analysis.riemann): the mean per-particle L1 errors of rho, P, v_x and e
+in |x| < problem.measure, and the rms scatter of rho across the redundant directions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpmtree.analysis.riemann import exact_riemann
+from gpmtree.ics import arrange
+from gpmtree.problems.base import Setup, State, box_of, default_positions, redundant_scatter
+from gpmtree.scene import Key, Scene
+
+DESCRIPTION = "Sod shock tube against the exact Riemann solution"
+
+PARAMS = {
+    "rho_left": Key(float, 1.0, "left density", lo=0.0, lo_open=True),
+    "p_left": Key(float, 1.0, "left pressure", lo=0.0, lo_open=True),
+    "rho_right": Key(float, 0.125, "right density", lo=0.0, lo_open=True),
+    "p_right": Key(float, 0.1, "right pressure", lo=0.0, lo_open=True),
+    "measure": Key(float, 0.5, "errors are measured in |x| < measure", lo=0.0, lo_open=True),
+    "smooth": Key(float, 1.0, "initial smoothing fraction f_sm (sec. 5)", lo=0.0, hi=1.0),
+    "bins": Key(int, 200, "x bins for the redundant-direction scatter", lo=1),
+}
+
+
+def _states(scene: Scene):
+    q = scene["problem"]
+    return (q["rho_left"], 0.0, q["p_left"]), (q["rho_right"], 0.0, q["p_right"])
+
+
+def _check_box(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    origin, box = box_of(scene)
+    if abs(origin[0] + 1.0) > 1e-12 or abs(box[0] - 2.0) > 1e-12:
+        from gpmtree.scene import SceneError
+
+        raise SceneError(f"{scene.path}: the sod problem needs domain.origin[0] = -1 and domain.box[0] = 2 "
+                         f"(got {origin[0]}, {box[0]})")
+    return origin, box
+
+
+def _sph_positions(scene: Scene):
+    """Equal-mass lattices: the right half coarser by (rho_L/rho_R)^(1/d) per axis."""
+    origin, box = _check_box(scene)
+    (rl, _, _), (rr, _, _) = _states(scene)
+    part = scene["particles"]
+    n = [int(v) for v in part["n"]]
+    d = len(n)
+    ratio = (rl / rr) ** (1.0 / d)
+    half = box.copy()
+    half[0] = 1.0
+    nl = [n[0] // 2, *n[1:]]
+    nr = [max(1, int(round(v / ratio))) for v in nl]
+    left = arrange(part["arrangement"], tuple(nl), origin, half, part["jitter"], part["seed"])
+    o2 = origin.copy()
+    o2[0] = 0.0
+    right = arrange(part["arrangement"], tuple(nr), o2, half, part["jitter"], part["seed"] + 1)
+    pos = np.asfortranarray(np.hstack([left, right]))
+    vol = np.concatenate([np.full(left.shape[1], np.prod(half) / left.shape[1]),
+                          np.full(right.shape[1], np.prod(half) / right.shape[1])])
+    return pos, vol
+
+
+def initial_conditions(scene: Scene) -> Setup:
+    _check_box(scene)
+    if scene["scheme"]["name"] == "sph":
+        pos, vol = _sph_positions(scene)
+    else:
+        pos, vol = default_positions(scene)
+    (rl, _, pl), (rr, _, pr) = _states(scene)
+    g = scene["physics"]["gamma"]
+    left = pos[0] < 0.0
+    rho = np.where(left, rl, rr)
+    p = np.where(left, pl, pr)
+    return Setup(pos, vol, rho, np.zeros_like(pos, order="F"), p / ((g - 1.0) * rho))
+
+
+def reference(scene: Scene, x: np.ndarray, t: float) -> dict[str, np.ndarray]:
+    """Exact solution for the interface at 0 (valid in the measured region)."""
+    left, right = _states(scene)
+    sol = exact_riemann(np.asarray(x[0]), t, left, right, scene["physics"]["gamma"], 0.0)
+    return {"rho": sol["rho"], "vx": sol["v"], "p": sol["p"], "u": sol["u"]}
+
+
+def errors(scene: Scene, state: State, t: float) -> dict[str, float]:
+    m = np.abs(state.pos[0]) < scene["problem"]["measure"]
+    x = state.pos[:, m]
+    ref = reference(scene, x, t)
+    out = {
+        "rho_L1": float(np.mean(np.abs(state.rho[m] - ref["rho"]))),
+        "p_L1": float(np.mean(np.abs(state.pres[m] - ref["p"]))),
+        "v_L1": float(np.mean(np.abs(state.vel[0, m] - ref["vx"]))),
+        "e_L1": float(np.mean(np.abs(state.u[m] - ref["u"]))),
+        "measured_particles": int(np.count_nonzero(m)),
+    }
+    if state.pos.shape[0] > 1:
+        w = 2.0 * scene["problem"]["measure"]
+        out["rho_scatter_redundant"] = redundant_scatter(x[0], state.rho[m], scene["problem"]["bins"], -0.5 * w, w)
+    return out
+
+
+def plot(scene: Scene, records: list[State], path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    final = records[-1]
+    xs = np.linspace(-0.5, 0.5, 1000)
+    ref = reference(scene, xs[None, :], final.t)
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6.5), sharex=True)
+    panels = [("rho", final.rho, "density"), ("p", final.pres, "pressure"), ("u", final.u, "energy e"),
+              ("vx", final.vel[0], "velocity v_x")]
+    for ax, (key, val, label) in zip(axes.flat, panels):
+        ax.plot(final.pos[0], val, ".", ms=1.5, color="C0", alpha=0.5, label=f"{scene['scheme']['name'].upper()}")
+        ax.plot(xs, ref[key], "k-", lw=1.0, label="exact")
+        ax.set_ylabel(label)
+        ax.set_xlim(-0.5, 0.5)
+    for ax in axes[1]:
+        ax.set_xlabel("x")
+    axes[0, 0].legend(fontsize=8)
+    e = errors(scene, final, final.t)
+    fig.suptitle(f"Sod, {final.pos.shape[0]}-D, {final.pos.shape[1]} particles, t = {final.t:.3g}: "
+                 f"L1(rho) = {e['rho_L1']:.3e}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

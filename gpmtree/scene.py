@@ -1,0 +1,755 @@
+"""Scene files: the TOML description of one gpmtree run.
+
+A scene is a TOML file (one per run, in ``runs/``) with the sections of :data:`CORE_SCHEMA`
+plus a free ``[problem]`` section whose keys are declared by the problem module named in
+``meta.problem``.  :func:`load_scene` reads the file, applies command-line overrides
+(``section.key=value``), validates every key against its :class:`Key`, fills defaults, runs
+the cross-field checks and returns a frozen :class:`Scene`.
+
+Every failure is a :class:`SceneError` (a ``ValueError``) whose message is one line that
+starts with where the bad value came from (the file, or ``--set item`` for an override) and
+names the key and the value, e.g.::
+
+    runs/x.toml: time.cfl = -1.0 is out of range (must be > 0 and <= 1)
+    --set time.cfll=0.2: unknown key 'time.cfll' (did you mean 'time.cfl'?)
+"""
+
+from __future__ import annotations
+
+import datetime
+import difflib
+import math
+import os
+import re
+import tomllib
+import types
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final, TypeAlias
+
+__all__ = [
+    "CORE_SCHEMA",
+    "PROBLEM_SECTION",
+    "REQUIRED",
+    "Key",
+    "PerDim",
+    "ProblemSchema",
+    "Scene",
+    "SceneError",
+    "describe",
+    "load_scene",
+    "load_text",
+    "parse_override",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# Schema description
+# --------------------------------------------------------------------------------------------
+
+
+class _Required:
+    """Type of the :data:`REQUIRED` sentinel (a mandatory key has no default)."""
+
+    _instance: _Required | None = None
+
+    def __new__(cls) -> _Required:
+        if cls._instance is None:
+            cls._instance = super().__new__(cls)
+        return cls._instance
+
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+    def __reduce__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Final = _Required()
+"""Default of a mandatory key: leaving it out of the scene is an error."""
+
+
+@dataclass(frozen=True)
+class PerDim:
+    """Default of a ``length="dim"`` list: ``fill`` repeated ``domain.dim`` times."""
+
+    fill: object
+
+    def expand(self, dim: int) -> list[object]:
+        """The default list for a ``dim``-dimensional domain."""
+        return [self.fill] * dim
+
+
+_SCALAR_TYPES: Final = (float, int, bool, str)
+_TYPE_NAMES: Final = {float: "a float", int: "an integer", bool: "a boolean (true or false)",
+                      str: "a string"}
+_TYPE_PLURALS: Final = {float: "floats", int: "integers", bool: "booleans", str: "strings"}
+
+KeyType: TypeAlias = "type | tuple[str, type]"
+
+
+@dataclass(frozen=True)
+class Key:
+    """Declaration of one scene key.
+
+    ``type`` is ``float``, ``int``, ``bool``, ``str`` or ``("list", T)`` for a list of ``T``
+    (one of the four scalar types).  ``default`` is the value used when the key is absent:
+    :data:`REQUIRED` for a mandatory key, ``None`` for "not given", a :class:`PerDim` for a
+    ``length="dim"`` list whose default depends on ``domain.dim``, or a plain value.
+    ``choices``, ``lo``/``hi`` (with ``lo_open``/``hi_open`` for strict bounds) constrain a
+    scalar or every entry of a list; ``length`` (an int, or ``"dim"`` for ``domain.dim``
+    entries) fixes the length of a list.
+    """
+
+    type: KeyType
+    default: object
+    doc: str
+    choices: tuple = ()
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    length: str | int | None = None
+
+    def __post_init__(self) -> None:
+        """Reject malformed declarations (a programming error, hence ``TypeError``)."""
+        elem = self.elem
+        if elem not in _SCALAR_TYPES:
+            raise TypeError(f"Key type must be float, int, bool, str or ('list', T): {self.type!r}")
+        if self.length is not None:
+            if not self.is_list:
+                raise TypeError("Key.length is only meaningful for a list type")
+            if self.length != "dim" and not (isinstance(self.length, int) and self.length >= 0):
+                raise TypeError(f"Key.length must be an int >= 0 or 'dim': {self.length!r}")
+        if (self.lo is not None or self.hi is not None) and elem not in (int, float):
+            raise TypeError("Key.lo/hi are only meaningful for int or float values")
+        if isinstance(self.default, PerDim) and self.length != "dim":
+            raise TypeError("a PerDim default needs length='dim'")
+        if not isinstance(self.choices, tuple):
+            raise TypeError("Key.choices must be a tuple")
+
+    @property
+    def is_list(self) -> bool:
+        """Whether the value is a list."""
+        return isinstance(self.type, tuple)
+
+    @property
+    def elem(self) -> type:
+        """The scalar type (of the value, or of each entry of a list)."""
+        if isinstance(self.type, tuple):
+            if len(self.type) != 2 or self.type[0] != "list":
+                raise TypeError(f"Key list type must be ('list', T): {self.type!r}")
+            return self.type[1]
+        return self.type
+
+    @property
+    def required(self) -> bool:
+        """Whether the key must be given."""
+        return self.default is REQUIRED
+
+    def range_text(self) -> str:
+        """The bounds in words, e.g. ``"> 0 and <= 1"`` ("" when unbounded)."""
+        parts = []
+        if self.lo is not None:
+            parts.append(f"{'>' if self.lo_open else '>='} {_num(self.lo)}")
+        if self.hi is not None:
+            parts.append(f"{'<' if self.hi_open else '<='} {_num(self.hi)}")
+        return " and ".join(parts)
+
+    def in_range(self, value: float) -> bool:
+        """Whether ``value`` lies within ``lo``/``hi``."""
+        if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
+            return False
+        if self.hi is not None and (value >= self.hi if self.hi_open else value > self.hi):
+            return False
+        return True
+
+
+LIST_FLOAT: Final = ("list", float)
+LIST_INT: Final = ("list", int)
+LIST_BOOL: Final = ("list", bool)
+
+PROBLEM_SECTION: Final = "problem"
+"""The section whose keys are declared by the problem module (not in :data:`CORE_SCHEMA`)."""
+
+CORE_SCHEMA: dict[str, dict[str, Key]] = {
+    "meta": {
+        "problem": Key(str, REQUIRED, "name of the problem module that sets up the initial state"),
+        "description": Key(str, REQUIRED, "one-line description, shown by `gpmtree list`"),
+        "reference": Key(str, REQUIRED, "literature reference of the test (author year, section)"),
+    },
+    "domain": {
+        "dim": Key(int, REQUIRED, "number of spatial dimensions", choices=(1, 2, 3)),
+        "box": Key(LIST_FLOAT, REQUIRED, "box side lengths, one per dimension",
+                   lo=0.0, lo_open=True, length="dim"),
+        "periodic": Key(LIST_BOOL, PerDim(True), "periodicity of each axis (default: all)",
+                        length="dim"),
+        "origin": Key(LIST_FLOAT, PerDim(0.0), "coordinates of the lower box corner",
+                      length="dim"),
+    },
+    "particles": {
+        "arrangement": Key(str, "lattice", "initial particle placement",
+                           choices=("lattice", "pseudorandom", "random")),
+        "n": Key(LIST_INT, REQUIRED, "particles along each axis", lo=1, length="dim"),
+        "jitter": Key(float, 0.25, "pseudo-random displacement as a fraction of the lattice "
+                      "spacing", lo=0.0, hi=0.5),
+        "seed": Key(int, 1, "random seed of the particle placement", lo=0),
+    },
+    "scheme": {
+        "name": Key(str, "gpm", "hydrodynamics scheme: gradient particle MHD or classic SPH",
+                    choices=("gpm", "sph")),
+        "order": Key(int, 1, "order of the GPM gradient reconstruction (ignored by sph)",
+                     lo=1, hi=3),
+    },
+    "smoothing": {
+        "mode": Key(str, "fixed", "fixed kernel support h, or h adapted to a neighbour count",
+                    choices=("fixed", "neighbours")),
+        "h": Key(float, None, "kernel support radius (initial guess in neighbours mode)",
+                 lo=0.0, lo_open=True),
+        "neighbours": Key(int, None, "target neighbour count in neighbours mode", lo=4),
+        "tolerance": Key(float, 0.33, "relative tolerance on the neighbour count",
+                         lo=0.0, hi=1.0, hi_open=True),
+        "skin": Key(float, 0.1, "neighbour-list skin as a fraction of h", lo=0.0, hi=1.0),
+    },
+    "physics": {
+        "gamma": Key(float, 5.0 / 3.0, "adiabatic index", lo=1.0, lo_open=True),
+        "mhd": Key(bool, False, "evolve the magnetic field"),
+        "gravity": Key(str, "none", "gravity model", choices=("none", "external", "self")),
+        "alpha": Key(float, 0.05, "artificial viscosity coefficient alpha", lo=0.0),
+        "beta": Key(float, 0.1, "artificial viscosity coefficient beta", lo=0.0),
+        "epsilon": Key(float, 0.1, "softening length (in units of h)", lo=0.0, lo_open=True),
+    },
+    "time": {
+        "integrator": Key(str, "kdk", "time integrator", choices=("euler", "kdk", "rk2")),
+        "cfl": Key(float, 0.1, "Courant factor of the time step", lo=0.0, hi=1.0, lo_open=True),
+        "cfl_mode": Key(str, "loose", "loose (global minimum) or strict (per-term) CFL limit",
+                        choices=("loose", "strict")),
+        "t_end": Key(float, REQUIRED, "end time of the run", lo=0.0, lo_open=True),
+        "max_steps": Key(int, 0, "maximum number of steps (0: unlimited)", lo=0),
+        "dt_fixed": Key(float, 0.0, "fixed time step (0: use the CFL condition)", lo=0.0),
+        "rebuild_every": Key(int, 16, "steps between tree / neighbour-list rebuilds", lo=1),
+    },
+    "output": {
+        "times": Key(LIST_FLOAT, [], "snapshot times, increasing, in [0, t_end] "
+                     "(empty: t = 0 and t_end only)", lo=0.0),
+        "prefix": Key(str, "snap", "file-name prefix of the snapshots"),
+        "plots": Key(bool, True, "write plots next to the snapshots"),
+    },
+}
+
+SchemaMap: TypeAlias = Mapping[str, Key]
+ProblemSchema: TypeAlias = "Callable[[str], Mapping[str, Key]] | Mapping[str, Mapping[str, Key]]"
+"""Source of the ``[problem]`` keys: a callable ``name -> {key: Key}`` (raising ``KeyError``
+or :class:`SceneError` for an unknown problem), or a mapping ``name -> {key: Key}``."""
+
+
+class SceneError(ValueError):
+    """An invalid scene or override; ``str(err)`` is one line naming the source and key."""
+
+
+# --------------------------------------------------------------------------------------------
+# The Scene object
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene: every section of :data:`CORE_SCHEMA` plus ``problem``.
+
+    ``data`` is read-only (``MappingProxyType`` all the way down, lists stored as tuples),
+    with defaults filled in; keys that default to ``None`` and were not given are ``None``.
+    """
+
+    path: str
+    text: str
+    overrides: tuple[str, ...]
+    data: Mapping[str, Mapping[str, object]]
+
+    def __getitem__(self, section: str) -> Mapping[str, object]:
+        """One section, e.g. ``scene["time"]["cfl"]``."""
+        try:
+            return self.data[section]
+        except KeyError:
+            raise KeyError(f"scene has no section {section!r}{_suggest(section, self.data)}") \
+                from None
+
+    def get(self, dotted: str) -> object:
+        """One value by its dotted name, e.g. ``scene.get("time.cfl")``."""
+        section, sep, key = dotted.partition(".")
+        values = self[section]
+        if not sep or key not in values:
+            raise KeyError(f"scene has no key {dotted!r}")
+        return values[key]
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """A plain, mutable copy of :attr:`data` (tuples back to lists)."""
+        return _thaw(self.data)
+
+    def to_toml(self) -> str:
+        """The effective scene as TOML; ``load_text(scene.to_toml())`` gives equal ``data``."""
+        source = _one_line(self.path) or "<built in>"
+        lines = [f"# gpmtree effective scene, from {source}"]
+        if self.overrides:
+            lines.append("# overrides: " + " ".join(_one_line(o) for o in self.overrides))
+        for section, values in self.data.items():
+            lines += ["", f"[{_toml_key(section)}]"]
+            lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in values.items()
+                      if v is not None]
+        return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# Public entry points
+# --------------------------------------------------------------------------------------------
+
+
+def load_scene(path: str | os.PathLike[str], overrides: Sequence[str] = (),
+               problem_schema: ProblemSchema | None = None) -> Scene:
+    """Read, override and validate the scene file ``path``.
+
+    ``overrides`` are ``section.key=value`` strings (``--set`` on the command line), applied
+    before validation.  ``problem_schema`` declares the ``[problem]`` keys of the problem named
+    in ``meta.problem``; without it the ``[problem]`` section is passed through unvalidated.
+    """
+    label = os.fspath(path)
+    return load_text(_read(label), label, overrides, problem_schema)
+
+
+def load_text(text: str, path: str = "<string>", overrides: Sequence[str] = (),
+              problem_schema: ProblemSchema | None = None) -> Scene:
+    """Like :func:`load_scene`, for TOML ``text``; ``path`` only labels the messages."""
+    if isinstance(overrides, str):
+        raise TypeError("overrides must be a sequence of 'section.key=value' strings")
+    overrides = tuple(overrides)
+    ctx = _Context(label=_one_line(path) or "<built in>")
+    raw = _parse_toml(text, ctx.label)
+    _check_top_level(raw, ctx.label)
+    _apply_overrides(raw, overrides, ctx)
+    data = _validate(raw, ctx, problem_schema)
+    return Scene(path=path, text=text, overrides=overrides, data=_freeze(data))
+
+
+def parse_override(item: str) -> tuple[str, str, object]:
+    """Split ``"section.key=value"``; the value is read as a TOML value, else a bare string.
+
+    ``"time.cfl=0.1"`` gives ``("time", "cfl", 0.1)``, ``"scheme.name=sph"`` gives
+    ``("scheme", "name", "sph")``, ``"domain.box=[1,0.5]"`` gives a list.
+    """
+    label = f"--set {_one_line(item)}"
+    name, sep, text = item.partition("=")
+    name = name.strip()
+    if not sep or not re.fullmatch(r"[A-Za-z0-9_-]+\.[A-Za-z0-9_-]+", name):
+        raise SceneError(f"{label}: expected section.key=value")
+    section, _, key = name.partition(".")
+    return section, key, _parse_value(text.strip())
+
+
+def describe(path: str | os.PathLike[str]) -> str:
+    """The one-line ``meta.description`` of a scene file, without validating anything else."""
+    label = os.fspath(path)
+    raw = _parse_toml(_read(label), label)
+    meta = raw.get("meta")
+    if not isinstance(meta, dict) or "description" not in meta:
+        raise SceneError(f"{label}: missing required key 'meta.description'")
+    value = meta["description"]
+    if not isinstance(value, str):
+        raise SceneError(f"{label}: meta.description must be a string, got {_show(value)}")
+    text = " ".join(value.split())
+    if not text:
+        raise SceneError(f"{label}: meta.description = {_show(value)} is empty")
+    return text
+
+
+# --------------------------------------------------------------------------------------------
+# Reading and overriding
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Context:
+    """Where values came from, while one scene is validated."""
+
+    label: str
+    sources: dict[str, str] | None = None
+    dim: int | None = None
+
+    def where(self, *dotted: str) -> str:
+        """Message prefix for keys ``dotted``: the first override that set one, else the file."""
+        for name in dotted:
+            if self.sources and name in self.sources:
+                return self.sources[name]
+        return self.label
+
+    def overridden(self, dotted: str) -> bool:
+        """Whether ``dotted`` was set by an override."""
+        return bool(self.sources) and dotted in self.sources
+
+
+def _read(label: str) -> str:
+    """The text of the scene file ``label`` (SceneError when it cannot be read)."""
+    try:
+        return Path(label).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError(f"{label}: no such file") from None
+    except IsADirectoryError:
+        raise SceneError(f"{label}: is a directory, not a scene file") from None
+    except UnicodeDecodeError as err:
+        raise SceneError(f"{label}: cannot read: not UTF-8 text ({err.reason})") from None
+    except OSError as err:
+        raise SceneError(f"{label}: cannot read: {err.strerror or err}") from None
+
+
+def _parse_toml(text: str, label: str) -> dict[str, Any]:
+    """``tomllib.loads`` with the error turned into a one-line SceneError."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"{label}: cannot parse TOML: {_one_line(str(err))}") from None
+
+
+def _parse_value(text: str) -> object:
+    """An override value: a TOML value if it parses as exactly one, else the bare string."""
+    if "\n" in text or "\r" in text:
+        return text
+    try:
+        parsed = tomllib.loads(f"v = {text}")
+    except tomllib.TOMLDecodeError:
+        return text
+    return parsed["v"] if list(parsed) == ["v"] else text
+
+
+def _sections() -> list[str]:
+    """All valid section names, in output order."""
+    return [*CORE_SCHEMA, PROBLEM_SECTION]
+
+
+def _check_section_name(section: str, where: str) -> None:
+    """Reject an unknown section, suggesting the closest one."""
+    if section not in CORE_SCHEMA and section != PROBLEM_SECTION:
+        valid = _sections()
+        hint = _suggest(section, valid) or f" (sections: {', '.join(valid)})"
+        raise SceneError(f"{where}: unknown section {section!r}{hint}")
+
+
+def _check_top_level(raw: Mapping[str, Any], label: str) -> None:
+    """Every top-level entry must be a known section holding a table."""
+    for name, value in raw.items():
+        if not isinstance(value, dict):
+            hint = _suggest_anywhere(name) or ""
+            raise SceneError(f"{label}: top-level key {name!r} = {_show(value)} must be inside "
+                             f"a [section] table{hint}")
+        _check_section_name(name, label)
+
+
+def _apply_overrides(raw: dict[str, Any], overrides: Iterable[str], ctx: _Context) -> None:
+    """Merge ``section.key=value`` overrides into ``raw``, recording where each came from."""
+    ctx.sources = {}
+    for item in overrides:
+        section, key, value = parse_override(item)
+        where = f"--set {_one_line(item)}"
+        _check_section_name(section, where)
+        raw.setdefault(section, {})[key] = value
+        ctx.sources[f"{section}.{key}"] = where
+
+
+# --------------------------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------------------------
+
+
+def _validate(raw: Mapping[str, Any], ctx: _Context,
+              problem_schema: ProblemSchema | None) -> dict[str, dict[str, Any]]:
+    """Per-key validation with defaults, then the cross-field checks."""
+    for name, schema in CORE_SCHEMA.items():
+        _check_unknown_keys(name, schema, raw.get(name, {}), ctx)
+    ctx.dim = _check_value("domain.dim", CORE_SCHEMA["domain"]["dim"],
+                           raw.get("domain", {}).get("dim", REQUIRED), ctx)
+    data = {name: _validate_section(name, schema, raw.get(name, {}), ctx)
+            for name, schema in CORE_SCHEMA.items()}
+    raw_problem = raw.get(PROBLEM_SECTION, {})
+    if problem_schema is None:
+        data[PROBLEM_SECTION] = _sorted_tree(raw_problem)
+    else:
+        keys = _problem_keys(data["meta"]["problem"], problem_schema, ctx.where("meta.problem"))
+        _check_unknown_keys(PROBLEM_SECTION, keys, raw_problem, ctx)
+        data[PROBLEM_SECTION] = _validate_section(PROBLEM_SECTION, keys, raw_problem, ctx)
+    _cross_checks(data, raw, ctx)
+    return data
+
+
+def _check_unknown_keys(section: str, schema: SchemaMap, values: Mapping[str, Any],
+                        ctx: _Context) -> None:
+    """Reject a key of ``section`` that ``schema`` does not declare, suggesting the closest."""
+    for name in values:
+        if name not in schema:
+            dotted = f"{section}.{name}"
+            hint = _suggest(name, schema, prefix=f"{section}.")
+            if not hint and section != PROBLEM_SECTION:
+                hint = _suggest_anywhere(name)
+            if not hint:
+                hint = f" (valid keys: {', '.join(schema) or 'none'})"
+            raise SceneError(f"{ctx.where(dotted)}: unknown key {dotted!r}{hint}")
+
+
+def _validate_section(section: str, schema: SchemaMap, values: Mapping[str, Any],
+                      ctx: _Context) -> dict[str, Any]:
+    """Check the keys of one section and fill in its defaults, in schema order."""
+    return {name: _check_value(f"{section}.{name}", key, values.get(name, REQUIRED), ctx)
+            for name, key in schema.items()}
+
+
+def _check_value(dotted: str, key: Key, value: object, ctx: _Context) -> object:
+    """The validated (and converted) value of ``dotted``; ``REQUIRED`` means "absent"."""
+    if value is REQUIRED:
+        return _default(dotted, key, ctx)
+    where = ctx.where(dotted)
+    if key.is_list:
+        return _check_list(dotted, key, value, where, ctx)
+    converted = _convert(key.elem, value)
+    if converted is None:
+        raise SceneError(f"{where}: {dotted} must be {_TYPE_NAMES[key.elem]}, got {_show(value)}")
+    _check_scalar(dotted, key, value, converted, where)
+    return converted
+
+
+def _default(dotted: str, key: Key, ctx: _Context) -> object:
+    """The default of an absent key (SceneError for a mandatory one)."""
+    if key.required:
+        doc = f" ({key.doc})" if key.doc else ""
+        raise SceneError(f"{ctx.label}: missing required key {dotted!r}{doc}")
+    default = key.default
+    if isinstance(default, PerDim):
+        default = default.expand(ctx.dim or 0)
+    if default is None:
+        return None
+    if key.is_list:
+        return [_convert_default(key.elem, v) for v in default]
+    return _convert_default(key.elem, default)
+
+
+def _convert_default(typ: type, value: object) -> object:
+    """A schema default converted like a given value (an int default of a float key)."""
+    converted = _convert(typ, value)
+    return value if converted is None else converted
+
+
+def _convert(typ: type, value: object) -> object | None:
+    """``value`` as ``typ`` (int accepted for float, bool never a number), else ``None``."""
+    if isinstance(value, bool):
+        return value if typ is bool else None
+    if typ is float and isinstance(value, (int, float)):
+        return float(value)
+    if typ in (int, str) and isinstance(value, typ):
+        return value
+    return None
+
+
+def _check_scalar(name: str, key: Key, shown: object, value: Any, where: str) -> None:
+    """Finite, among ``key.choices`` and within ``key.lo``/``key.hi``."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SceneError(f"{where}: {name} = {_show(shown)} is not a finite number")
+    if key.choices and value not in key.choices:
+        options = ", ".join(_show(c) for c in key.choices)
+        hint = _suggest(value, key.choices) if isinstance(value, str) else ""
+        raise SceneError(f"{where}: {name} = {_show(shown)} is not one of {options}{hint}")
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and not key.in_range(value):
+        raise SceneError(f"{where}: {name} = {_show(shown)} is out of range "
+                         f"(must be {key.range_text()})")
+
+
+def _check_list(dotted: str, key: Key, value: object, where: str, ctx: _Context) -> list[Any]:
+    """A list of ``key.elem`` of the declared length, each entry checked like a scalar."""
+    length = ctx.dim if key.length == "dim" else key.length
+    if not isinstance(value, list):
+        raise SceneError(f"{where}: {dotted} must be {_list_text(key, length, ctx)}, "
+                         f"got {_show(value)}")
+    converted = [_convert(key.elem, v) for v in value]
+    if any(c is None for c in converted) or (length is not None and len(value) != length):
+        raise SceneError(f"{where}: {dotted} must be {_list_text(key, length, ctx)}, "
+                         f"got {_show(value)}")
+    for i, (shown, item) in enumerate(zip(value, converted)):
+        _check_scalar(f"{dotted}[{i}]", key, shown, item, where)
+    return converted
+
+
+def _list_text(key: Key, length: int | None, ctx: _Context) -> str:
+    """E.g. ``"a list of 2 floats (domain.dim = 2)"``."""
+    text = f"a list of {'' if length is None else f'{length} '}{_TYPE_PLURALS[key.elem]}"
+    if key.length == "dim":
+        origin = f" from {ctx.where('domain.dim')}" if ctx.overridden("domain.dim") else ""
+        text += f" (domain.dim = {ctx.dim}{origin})"
+    return text
+
+
+def _problem_keys(name: str, problem_schema: ProblemSchema, where: str) -> SchemaMap:
+    """The ``[problem]`` schema of problem ``name`` (SceneError for an unknown problem)."""
+    unknown = f"{where}: meta.problem = {_show(name)} is not a known problem"
+    if isinstance(problem_schema, Mapping):
+        if name not in problem_schema:
+            raise SceneError(f"{unknown} (known: {', '.join(sorted(problem_schema))})")
+        schema = problem_schema[name]
+    else:
+        try:
+            schema = problem_schema(name)
+        except SceneError as err:
+            message = str(err)
+            raise SceneError(message if message.startswith(where) else f"{where}: {message}") \
+                from None
+        except KeyError as err:
+            detail = err.args[0] if err.args else None
+            extra = f" ({detail})" if isinstance(detail, str) and detail != name else ""
+            raise SceneError(unknown + extra) from None
+    if not isinstance(schema, Mapping) or not all(isinstance(k, Key) for k in schema.values()):
+        raise TypeError(f"problem schema of {name!r} must be a mapping of str to Key")
+    return schema
+
+
+def _cross_checks(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
+                  ctx: _Context) -> None:
+    """Checks that involve more than one key (list lengths are checked with each list)."""
+    _check_scheme(data["scheme"], "order" in raw.get("scheme", {}), ctx)
+    _check_smoothing(data["smoothing"], ctx)
+    _check_output_times(data["output"]["times"], data["time"]["t_end"], ctx)
+
+
+def _check_scheme(scheme: Mapping[str, Any], order_given: bool, ctx: _Context) -> None:
+    """An explicit ``scheme.order`` other than 1 is meaningless (ignored) for sph."""
+    if scheme["name"] == "sph" and order_given and scheme["order"] != 1:
+        raise SceneError(f"{ctx.where('scheme.order', 'scheme.name')}: scheme.order = "
+                         f"{scheme['order']} is only meaningful with scheme.name = 'gpm' "
+                         f"(sph ignores it; leave it out or set it to 1)")
+
+
+def _check_smoothing(smoothing: Mapping[str, Any], ctx: _Context) -> None:
+    """Each smoothing mode needs its own parameter."""
+    mode = smoothing["mode"]
+    if mode == "fixed" and smoothing["h"] is None:
+        raise SceneError(f"{ctx.where('smoothing.mode')}: smoothing.mode = 'fixed' requires "
+                         f"smoothing.h (> 0, the kernel support radius) to be given")
+    if mode == "neighbours" and smoothing["neighbours"] is None:
+        raise SceneError(f"{ctx.where('smoothing.mode')}: smoothing.mode = 'neighbours' "
+                         f"requires smoothing.neighbours (>= 4) to be given")
+
+
+def _check_output_times(times: Sequence[float], t_end: float, ctx: _Context) -> None:
+    """Snapshot times strictly increasing and within ``[0, time.t_end]``."""
+    where = ctx.where("output.times", "time.t_end")
+    if any(b <= a for a, b in zip(times, times[1:])):
+        raise SceneError(f"{where}: output.times = {_show(times)} must be strictly increasing")
+    late = [t for t in times if t > t_end]
+    if late:
+        raise SceneError(f"{where}: output.times = {_show(times)} has {_show(late[0])} after "
+                         f"time.t_end = {_show(t_end)}")
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers: suggestions, display, freezing, TOML output
+# --------------------------------------------------------------------------------------------
+
+
+def _suggest(word: str, options: Iterable[Any], prefix: str = "") -> str:
+    """``" (did you mean 'x'?)"`` for the closest of ``options``, or ``""``."""
+    match = difflib.get_close_matches(str(word), [str(o) for o in options], n=1)
+    return f" (did you mean {prefix + match[0]!r}?)" if match else ""
+
+
+def _suggest_anywhere(name: str) -> str:
+    """A suggestion for key ``name`` among the keys of every core section."""
+    dotted = {key: f"{section}.{key}" for section, keys in CORE_SCHEMA.items() for key in keys}
+    match = difflib.get_close_matches(name, list(dotted), n=1)
+    return f" (did you mean {dotted[match[0]]!r}?)" if match else ""
+
+
+def _num(x: float) -> str:
+    """A bound for messages: ``1.0`` as ``1``, ``0.5`` as ``0.5``."""
+    return f"{x:g}"
+
+
+def _show(value: object) -> str:
+    """A value for messages, on one line: strings quoted, booleans as TOML writes them."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_show(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{k} = {_show(v)}" for k, v in value.items()) + "}"
+    return _one_line(repr(value)) if isinstance(value, (str, float, int)) else _one_line(str(value))
+
+
+def _one_line(text: str) -> str:
+    """``text`` with control characters escaped, so a message stays on one line."""
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii")
+                   for ch in str(text))
+
+
+def _sorted_tree(value: Any) -> Any:
+    """Nested tables with their keys sorted (a pass-through [problem] section)."""
+    if isinstance(value, Mapping):
+        return {k: _sorted_tree(value[k]) for k in sorted(value)}
+    if isinstance(value, list):
+        return [_sorted_tree(v) for v in value]
+    return value
+
+
+def _freeze(value: Any) -> Any:
+    """Read-only copy: mappings to ``MappingProxyType``, lists to tuples."""
+    if isinstance(value, Mapping):
+        return types.MappingProxyType({k: _freeze(v) for k, v in value.items()})
+    if isinstance(value, (list, tuple)):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _thaw(value: Any) -> Any:
+    """Mutable copy of a frozen tree: mappings to dicts, tuples to lists."""
+    if isinstance(value, Mapping):
+        return {k: _thaw(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_thaw(v) for v in value]
+    return value
+
+
+_TOML_ESCAPES: Final = {"\\": "\\\\", '"': '\\"', "\b": "\\b", "\t": "\\t", "\n": "\\n",
+                        "\f": "\\f", "\r": "\\r"}
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string."""
+    out = []
+    for ch in text:
+        if ch in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_key(key: str) -> str:
+    """A TOML key: bare when possible, else quoted."""
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else _toml_string(key)
+
+
+def _toml_value(value: Any) -> str:
+    """A TOML value (tables become inline tables)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, (datetime.datetime, datetime.date, datetime.time)):
+        return value.isoformat()
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        items = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()
+                          if v is not None)
+        return "{ " + items + " }" if items else "{}"
+    raise TypeError(f"cannot write {type(value).__name__} as TOML: {value!r}")

@@ -1,0 +1,22 @@
+"""Hydro schemes behind one contract, chosen at run time (``scheme.name`` in the scene).
+
+A scheme turns the particles (local + refreshed ghosts) and a neighbour list into rates:
+``rates(p, nl, phys) -> HydroRates``.  It declares the list mode it needs and whether it
+evolves density (GPM: continuity equation) or computes it (SPH: summation).  Tests
+parametrize over ``SCHEMES``, so a registered scheme is tested at once.
+"""
+
+from __future__ import annotations
+
+from gpmtree.schemes.base import Physics, Scheme
+from gpmtree.schemes.gpm import GPM
+from gpmtree.schemes.sph import SPH
+
+SCHEMES: dict[str, type[Scheme]] = {"gpm": GPM, "sph": SPH}
+
+
+def make_scheme(name: str, order: int = 1) -> Scheme:
+    return SCHEMES[name](order=order)
+
+
+__all__ = ["SCHEMES", "Physics", "Scheme", "make_scheme"]

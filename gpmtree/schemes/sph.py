@@ -1,0 +1,34 @@
+"""Reference SPH (Maron & Howes 2003 appendix B, B1-B7); fortran/sph.f90.
+
+Density is summed (B2) over the gather part of the symmetric list (the kernel filters
+r < H_i), ghost densities are refreshed, then the symmetrised forces are evaluated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import ClassVar
+
+from gpmtree import kernels
+from gpmtree.kernels import HydroRates
+from gpmtree.neighbours import NeighbourList
+from gpmtree.particles import Particles
+from gpmtree.schemes.base import Physics, Scheme
+
+
+class SPH(Scheme):
+    name: ClassVar[str] = "sph"
+    list_mode: ClassVar[str] = "symmetric"
+    evolves_density: ClassVar[bool] = False
+
+    def prepare(self, p: Particles, nl: NeighbourList, phys: Physics) -> None:
+        rho, nn = kernels.sph_density(p.pos, p.mass, p.h, nl.offsets, nl.indices)
+        p.rho[: p.nloc] = rho
+        p.refresh_ghosts(("rho",))
+        self._nneigh = nn
+        p.eos(phys.gamma)
+
+    def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
+        r = kernels.sph_forces(p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h, nl.offsets,
+                               nl.indices, phys.alpha, phys.beta)
+        return replace(r, nneigh=self._nneigh)

@@ -1,0 +1,26 @@
+"""Shared test helpers.  Tests exercise the installed build (see README: scripts/test.sh)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def brute_csr(pos: np.ndarray, rad: np.ndarray, nquery: int | None = None, mode: str = "gather"):
+    """All-pairs neighbour lists (0-based CSR) for reference: r_ij < rad_i (gather) or
+    r_ij < max(rad_i, rad_j) (symmetric), self included."""
+    n = pos.shape[1]
+    nq = n if nquery is None else nquery
+    d2 = np.sum((pos[:, :nq, None] - pos[:, None, :]) ** 2, axis=0)
+    r = rad[:nq, None] if mode == "gather" else np.maximum(rad[:nq, None], rad[None, :])
+    mask = d2 < r * r
+    counts = mask.sum(axis=1)
+    offsets = np.zeros(nq + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum(counts)
+    indices = np.nonzero(mask)[1].astype(np.int32)
+    return offsets, indices
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
