@@ -123,8 +123,9 @@ def plot(scene: Scene, records: list[State], path) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(9, 6.5), sharex=True)
     panels = [("rho", final.rho, "density"), ("p", final.pres, "pressure"), ("u", final.u, "energy e"),
               ("vx", final.vel[0], "velocity v_x")]
+    shown = np.abs(final.pos[0]) <= 0.5
     for ax, (key, val, label) in zip(axes.flat, panels):
-        ax.plot(final.pos[0], val, ".", ms=1.5, color="C0", alpha=0.5, label=f"{scene['scheme']['name'].upper()}")
+        ax.plot(final.pos[0][shown], val[shown], ".", ms=1.5, color="C0", alpha=0.5, label=f"{scene['scheme']['name'].upper()}")
         ax.plot(xs, ref[key], "k-", lw=1.0, label="exact")
         ax.set_ylabel(label)
         ax.set_xlim(-0.5, 0.5)
