@@ -24,3 +24,21 @@ def brute_csr(pos: np.ndarray, rad: np.ndarray, nquery: int | None = None, mode:
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+REPO = __import__("pathlib").Path(__file__).resolve().parent.parent
+RUNS = REPO / "runs"
+
+
+def run_scene(name: str, *overrides: str, out=None):
+    """Run a scene file from runs/ with overrides; returns (simulation, metrics)."""
+    from gpmtree.driver import Simulation
+    from gpmtree.problems import problem_schema
+    from gpmtree.scene import load_scene
+
+    scene = load_scene(RUNS / name, overrides, problem_schema=problem_schema)
+    sim = Simulation(scene, outdir=out)
+    metrics = sim.run(progress=False)
+    if out is not None:
+        sim.finish(metrics)
+    return sim, metrics
