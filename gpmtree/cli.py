@@ -124,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, SceneError) as e:
         print(f"gpmtree: error: {e}", file=sys.stderr)
         return 2
+    except FloatingPointError as e:  # the run went unstable: say where, keep what was written
+        print(f"gpmtree: run failed: {e}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":  # pragma: no cover

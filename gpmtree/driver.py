@@ -339,3 +339,16 @@ def _progress(total: float, enabled: bool):
     # disable=None: quiet when stderr is not a terminal
     return tqdm(total=total, disable=None, unit="t", unit_scale=False, dynamic_ncols=True,
                 bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
+
+
+def run_scene(path: str | Path, overrides=(), outdir: str | Path | None = None, progress: bool = False,
+              comm: Comm | None = None) -> tuple[Simulation, dict]:
+    """Load a scene file with overrides, run it, write its outputs (if outdir); (sim, metrics)."""
+    from gpmtree.problems import problem_schema
+    from gpmtree.scene import load_scene
+
+    scene = load_scene(path, tuple(overrides), problem_schema=problem_schema)
+    sim = Simulation(scene, comm, outdir)
+    metrics = sim.run(progress=progress)
+    sim.finish(metrics)
+    return sim, metrics

@@ -32,13 +32,6 @@ RUNS = REPO / "runs"
 
 def run_scene(name: str, *overrides: str, out=None):
     """Run a scene file from runs/ with overrides; returns (simulation, metrics)."""
-    from gpmtree.driver import Simulation
-    from gpmtree.problems import problem_schema
-    from gpmtree.scene import load_scene
+    from gpmtree.driver import run_scene as _run
 
-    scene = load_scene(RUNS / name, overrides, problem_schema=problem_schema)
-    sim = Simulation(scene, outdir=out)
-    metrics = sim.run(progress=False)
-    if out is not None:
-        sim.finish(metrics)
-    return sim, metrics
+    return _run(RUNS / name, overrides, outdir=out)

@@ -1,11 +1,12 @@
 """Sod shock tube (Sod 1978; Maron & Howes 2003 sec. 4.4, fig. 11; exact Riemann solution).
 
-The tube runs along x in a periodic box [-1, 1) (times redundant directions): left state
-(rho, p) = (1, 1) on [-1, 0), right state (0.125, 0.1) on [0, 1), gamma from the scene (1.4
-as in Sod's paper).  Periodicity puts a second, mirrored interface at x = +-1 whose waves stay
-out of the measured region |x| < 0.5 until t ~ 0.28 (shock speed 1.75 from x = 1; rarefaction
-head c_L = 1.18 from x = -1), so the comparison with the exact solution is clean for
-t <= 0.25.  GPM particles are a uniform lattice with masses rho V (density is a particle
+The tube runs along x (times redundant directions) with the interface at x = 0: left state
+(rho, p) = (1, 1), right state (0.125, 0.1), gamma from the scene (1.4 as in Sod's paper).
+Two layouts: a periodic tube [-1, 1), whose second, mirrored interface at x = +-1 sends waves
+that stay out of the measured region |x| < 0.5 until t ~ 0.28 (shock speed 1.75 from x = 1,
+rarefaction head c_L = 1.18 from x = -1); or an open tube (x not periodic) a little longer
+than the measured region, whose end particles stay in their uniform states until the waves
+arrive (a GPM fit of a uniform field is exactly flat even one-sided).  GPM particles are a uniform lattice with masses rho V (density is a particle
 property, sec. 3.1); SPH needs equal-mass particles, so its lattice is coarser on the right by
 (rho_L/rho_R)^(1/d) per axis.  Initial discontinuities are smoothed with the first-order GPM
 average (sec. 5, problem.smooth = f_sm).
@@ -42,12 +43,14 @@ def _states(scene: Scene):
 
 
 def _check_box(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """The interface sits at x = 0; the tube must extend past the measured region on both sides."""
     origin, box = box_of(scene)
-    if abs(origin[0] + 1.0) > 1e-12 or abs(box[0] - 2.0) > 1e-12:
+    w = scene["problem"]["measure"]
+    if not (origin[0] < -w and origin[0] + box[0] > w):
         from gpmtree.scene import SceneError
 
-        raise SceneError(f"{scene.path}: the sod problem needs domain.origin[0] = -1 and domain.box[0] = 2 "
-                         f"(got {origin[0]}, {box[0]})")
+        raise SceneError(f"{scene.path}: the sod tube [{origin[0]}, {origin[0] + box[0]}) must contain the measured "
+                         f"region |x| < problem.measure = {w} (domain.origin, domain.box)")
     return origin, box
 
 
@@ -59,17 +62,18 @@ def _sph_positions(scene: Scene):
     n = [int(v) for v in part["n"]]
     d = len(n)
     ratio = (rl / rr) ** (1.0 / d)
-    half = box.copy()
-    half[0] = 1.0
-    nl = [n[0] // 2, *n[1:]]
+    lbox, rbox = box.copy(), box.copy()
+    lbox[0], rbox[0] = -origin[0], origin[0] + box[0]
+    nl = [max(1, int(round(n[0] * lbox[0] / box[0]))), *n[1:]]
     nr = [max(1, int(round(v / ratio))) for v in nl]
-    left = arrange(part["arrangement"], tuple(nl), origin, half, part["jitter"], part["seed"])
+    nr[0] = max(1, int(round(nr[0] * rbox[0] / lbox[0])))
+    left = arrange(part["arrangement"], tuple(nl), origin, lbox, part["jitter"], part["seed"])
     o2 = origin.copy()
     o2[0] = 0.0
-    right = arrange(part["arrangement"], tuple(nr), o2, half, part["jitter"], part["seed"] + 1)
+    right = arrange(part["arrangement"], tuple(nr), o2, rbox, part["jitter"], part["seed"] + 1)
     pos = np.asfortranarray(np.hstack([left, right]))
-    vol = np.concatenate([np.full(left.shape[1], np.prod(half) / left.shape[1]),
-                          np.full(right.shape[1], np.prod(half) / right.shape[1])])
+    vol = np.concatenate([np.full(left.shape[1], np.prod(lbox) / left.shape[1]),
+                          np.full(right.shape[1], np.prod(rbox) / right.shape[1])])
     return pos, vol
 
 
