@@ -48,7 +48,13 @@ def build_neighbour_list(p: Particles, mode: str, skin: float) -> tuple[Tree, Ne
 
 
 def smoothing_for_count(p: Particles, k: int) -> np.ndarray:
-    """h_i halfway between the k-th and (k+1)-th nearest other particle: exactly k inside."""
+    """h_i halfway between the k-th and (k+1)-th nearest other particle: exactly k inside.
+
+    Where the two distances tie (a lattice shell straddles k), h_i encloses the whole shell
+    with a relative margin of 1e-6, so that round-off in positions can never split a
+    symmetric shell (which would seed spurious cross-field dispersion).
+    """
     tree = build_tree(p.pos, np.ascontiguousarray(p.h))
     dk, dk1 = kth_distances(tree, p.pos, p.nloc, k, np.ascontiguousarray(p.h[: p.nloc]))
-    return 0.5 * (dk + dk1)
+    tie = dk1 - dk <= 1e-9 * dk
+    return np.where(tie, dk * (1.0 + 1e-6), 0.5 * (dk + dk1))

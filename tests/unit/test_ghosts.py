@@ -1,0 +1,57 @@
+"""Periodic images as ghosts: the neighbour sets through ghosts equal the brute-force sets over
+all periodic images, including boxes thinner than the smoothing sphere (64 x 8 x 1 runs)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from gpmtree.ghosts import periodic_images, wrap_positions
+from gpmtree.tree import build_tree, neighbours
+
+
+def brute_image_pairs(pos, box, periodic, h):
+    ndim, n = pos.shape
+    kmax = [int(np.ceil(h / box[d])) + 1 if periodic[d] else 0 for d in range(ndim)]
+    pairs = set()
+    for shift in itertools.product(*[range(-k, k + 1) for k in kmax]):
+        s = np.asarray(shift, dtype=float) * box
+        d2 = np.sum((pos[:, None, :] + s[:, None, None] - pos[:, :, None]) ** 2, axis=0)  # [i, j]
+        for i, j in zip(*np.nonzero(d2 < h * h)):
+            pairs.add((int(i), int(j), shift))
+    return pairs
+
+
+@pytest.mark.parametrize(("box", "periodic"), [
+    ((1.0, 0.125, 0.015625), (True, True, True)),     # the paper's thin box: many z images
+    ((1.0, 0.3), (True, False)),                      # open in y
+    ((0.2, 0.2, 0.2), (True, True, True)),            # box barely larger than 2h
+])
+def test_neighbours_through_ghosts_match_all_images(box, periodic, rng):
+    box = np.asarray(box)
+    ndim = box.size
+    n = 150
+    pos = np.asfortranarray(rng.uniform(0, 1, size=(ndim, n)) * box[:, None])
+    h = 0.08
+    origin = np.zeros(ndim)
+    src, shift = periodic_images(pos, origin, box, np.asarray(periodic), h)
+    allpos = np.asfortranarray(np.hstack([pos, pos[:, src] + shift]))
+    rad = np.full(allpos.shape[1], h)
+    tree = build_tree(allpos, rad)
+    off, idx = neighbours(tree, allpos, rad, n, mode="gather")
+    got = set()
+    srcs = np.concatenate([np.arange(n), src])
+    shifts = np.hstack([np.zeros((ndim, n)), shift])
+    for i in range(n):
+        for j in idx[off[i]:off[i + 1]]:
+            s = tuple(int(round(v)) for v in shifts[:, j] / box)
+            got.add((i, int(srcs[j]), s))
+    assert got == brute_image_pairs(pos, box, periodic, h)
+
+
+def test_wrap_positions():
+    pos = np.array([[-0.1, 1.05, 0.5], [0.2, 0.3, 2.5]])
+    wrap_positions(pos, np.zeros(2), np.array([1.0, 1.0]), np.array([True, False]))
+    assert np.allclose(pos[0], [0.9, 0.05, 0.5]) and np.allclose(pos[1], [0.2, 0.3, 2.5])
