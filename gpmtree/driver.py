@@ -195,7 +195,12 @@ class Simulation:
     def step(self, dt: float) -> None:
         tm = self.scene["time"]
         c = self.counters
-        margin = dt * float(np.sqrt(np.max(np.sum(self.p.vel[:, : self.p.nloc] ** 2, axis=0)))) * 2.0
+        # bound on any particle's displacement within the coming step, for every integrator:
+        # |dx| <= dt (|v| + dt |a| / 2)
+        n = self.p.nloc
+        vmax = float(np.sqrt(np.max(np.sum(self.p.vel[:, :n] ** 2, axis=0))))
+        amax = float(np.sqrt(np.max(np.sum(self.rates.acc**2, axis=0))))
+        margin = dt * (vmax + 0.5 * dt * amax)
         if c.steps > 0 and (c.steps % tm["rebuild_every"] == 0 or not self.nl.valid(self.p, margin)):
             self.rebuild()
         t0 = _time.perf_counter()
