@@ -21,20 +21,20 @@ from pathlib import Path
 import numpy as np
 
 from gpmtree import __version__, kernels
-from gpmtree.ghosts import periodic_images, wrap_positions
+from gpmtree.ghosts import wrap_positions
 from gpmtree.integrate import INTEGRATORS
 from gpmtree.io.snapshot import snapshot_filename, write_snapshot
 from gpmtree.kernels import HydroRates
 from gpmtree.log import get_logger
 from gpmtree.neighbours import NeighbourList, build_neighbour_list, smoothing_for_count
 from gpmtree.parallel import Comm, get_comm
+from gpmtree.parallel.domain import Domain
 from gpmtree.particles import Particles
 from gpmtree.problems import get_problem
-from gpmtree.problems.base import State
+from gpmtree.problems.base import Reducer, State
 from gpmtree.scene import Scene
 from gpmtree.schemes import Physics, make_scheme
 from gpmtree.timestep import cfl_timestep
-from gpmtree.tree import curve_order
 from gpmtree.units import UNITS
 
 
@@ -49,14 +49,22 @@ class Counters:
     wall: dict = field(default_factory=lambda: {"rebuild": 0.0, "rates": 0.0, "step": 0.0, "output": 0.0})
 
 
-def _permute_rates(r: HydroRates, perm: np.ndarray) -> HydroRates:
-    return replace(
-        r,
-        acc=np.asfortranarray(r.acc[:, perm]),
-        drho=None if r.drho is None else r.drho[perm],
-        du=r.du[perm], snn=r.snn[perm], vrel=r.vrel[perm],
-        nneigh=None if r.nneigh is None else r.nneigh[perm],
-    )
+RATE_FIELDS = ("acc", "drho", "du", "snn", "vrel", "nneigh")
+
+
+def _rate_columns(r: HydroRates) -> dict[str, np.ndarray]:
+    cols = {k: getattr(r, k) for k in RATE_FIELDS if getattr(r, k) is not None}
+    if "nneigh" in cols:
+        cols["nneigh"] = cols["nneigh"].astype(np.float64)
+    return cols
+
+
+def _rates_from(r: HydroRates, cols: dict[str, np.ndarray]) -> HydroRates:
+    out = {k: cols.get(k) for k in RATE_FIELDS}
+    out["acc"] = np.asfortranarray(out["acc"])
+    if out["nneigh"] is not None:
+        out["nneigh"] = out["nneigh"].astype(np.int32)
+    return replace(r, **out)
 
 
 class Simulation:
@@ -82,24 +90,33 @@ class Simulation:
         self.records: list[State] = []
         self.snapshots: list[str] = []
         self.nl: NeighbourList | None = None
+        self.domain = Domain(self.comm, self.origin, self.box, self.periodic)
+        self.reducer = Reducer(self.comm)
         self._setup_particles()
         self.rebuild(initial=True)
+        fsm = float(self.scene["problem"].get("smooth", 0.0) or 0.0)
+        if fsm > 0.0:
+            self._smooth_initial(fsm)
         self.rates = self.evaluate()
         self.conserved0 = self.conserved()
 
     # ---------------------------------------------------------------- set-up
     def _setup_particles(self) -> None:
+        """Initial conditions; each rank keeps a contiguous share of the particle IDs (the first
+        rebuild then decomposes along the curve)."""
         s = self.problem.initial_conditions(self.scene)
         sm = self.scene["smoothing"]
         n = s.pos.shape[1]
         h0 = sm["h"] if sm["mode"] == "fixed" else self._h_guess(s.vol)
         h = np.full(n, float(h0)) if np.isscalar(h0) else np.asarray(h0, dtype=float)
-        mass = s.rho * s.vol
-        self.p = Particles.from_arrays(s.pos, s.vel, mass, s.rho, s.u, h)
+        ids = np.arange(1, n + 1, dtype=np.uint64)
+        r, size = self.comm.rank, self.comm.size
+        sl = slice(r * n // size, (r + 1) * n // size)
+        self.p = Particles.from_arrays(s.pos[:, sl], s.vel[:, sl], (s.rho * s.vol)[sl], s.rho[sl], s.u[sl], h[sl],
+                                       ids[sl])
+        self.p.halo = self.domain
+        self.ntotal = n
         self.volume0 = float(np.sum(s.vol))
-        fsm = float(self.scene["problem"].get("smooth", 0.0) or 0.0)
-        if fsm > 0.0:
-            self._smooth_initial(fsm)
 
     def _h_guess(self, vol: np.ndarray) -> np.ndarray:
         d = self.p.ndim if hasattr(self, "p") else int(self.scene["domain"]["dim"])
@@ -109,37 +126,60 @@ class Simulation:
 
     def _smooth_initial(self, fsm: float) -> None:
         """q_sm = q + f_sm (qbar - q), qbar the first-order GPM average (sec. 5), for rho, P, v."""
-        p, g = self.p, self.phys.gamma
-        self._make_ghosts()
-        _, nl = build_neighbour_list(p, "gather", 0.0)
+        p, g, n = self.p, self.phys.gamma, self.p.nloc
+        p.refresh_ghosts(("pos", "vel", "rho", "u", "mass", "h"))
         fields = np.asfortranarray(np.vstack([p.rho, (g - 1.0) * p.rho * p.u, p.vel]))
-        fit = kernels.gpm_fit(1, p.pos, p.mass, p.h, fields, nl.offsets, nl.indices)
-        n = p.nloc
+        fit = kernels.gpm_fit(1, p.pos, p.mass, p.h, fields, self.nl.offsets, self.nl.indices)
         new = fields[:, :n] + fsm * (fit.value - fields[:, :n])
         p.rho[:n] = new[0]
         p.u[:n] = new[1] / ((g - 1.0) * new[0])
         p.vel[:, :n] = new[2:]
         # keep the particle masses consistent with the smoothed densities
         p.mass[:n] = p.rho[:n] * (p.mass[:n] / fields[0, :n])
+        p.refresh_ghosts(("pos", "vel", "rho", "u", "mass"))
 
     # ---------------------------------------------------------------- tree rebuild
     def _make_ghosts(self, reach: float | None = None) -> float:
+        """Halo of ghosts within reach of the local particles (periodic images, other ranks)."""
         p = self.p
         if reach is None:
-            reach = float(np.max(p.h[: p.nloc])) * (1.0 + self.skin)
-        src, shift = periodic_images(p.pos[:, : p.nloc], self.origin, self.box, self.periodic, reach)
-        p.set_ghosts(src, shift)
+            reach = self.comm.allreduce_max(float(np.max(p.h[: p.nloc], initial=0.0))) * (1.0 + self.skin)
+        plan = self.domain.make_plan(p.pos[:, : p.nloc], reach)
+        p.resize_ghosts(plan.nrecv)
+        p.refresh_ghosts(("pos", "vel", "mass", "rho", "u", "h", "ids"))
         return reach
+
+    def _decompose(self, initial: bool) -> None:
+        """Wrap, cut the curve into equal-cost key ranges, migrate, sort locals along the curve."""
+        p = self.p
+        n = p.nloc
+        wrap_positions(p.pos[:, :n], self.origin, self.box, self.periodic)
+        keys, perm = self.domain.curve(p.pos[:, :n])
+        if self.comm.size == 1:
+            p.permute_local(perm)
+            if not initial:
+                self.rates = _rates_from(self.rates, {k: v[..., perm] for k, v in _rate_columns(self.rates).items()})
+            return
+        cost = np.ones(n) if self.nl is None else np.diff(self.nl.offsets).astype(np.float64)
+        split = self.domain.splitters(keys, cost[perm])
+        dest = np.searchsorted(split, keys, side="right")[np.argsort(perm)]
+        cols = p.local_columns()
+        cols["ids"] = cols["ids"].view(np.float64)          # bit-exact through the float buffer
+        if not initial:
+            cols.update({f"rate_{k}": v for k, v in _rate_columns(self.rates).items()})
+        got = self.domain.migrate(cols, dest)
+        got["ids"] = got["ids"].view(np.uint64)
+        k2, perm2 = self.domain.curve(got["pos"])
+        got = {k: np.asfortranarray(v[..., perm2]) if v.ndim == 2 else np.ascontiguousarray(v[perm2])
+               for k, v in got.items()}
+        p.replace_local({k: got[k] for k in ("pos", "vel", "mass", "rho", "u", "h", "ids")})
+        if not initial:
+            self.rates = _rates_from(self.rates, {k[5:]: v for k, v in got.items() if k.startswith("rate_")})
 
     def rebuild(self, initial: bool = False) -> None:
         t0 = _time.perf_counter()
         p = self.p
-        n = p.nloc
-        wrap_positions(p.pos[:, :n], self.origin, self.box, self.periodic)
-        perm = curve_order(np.asfortranarray(p.pos[:, :n]))
-        p.permute_local(perm)
-        if not initial:
-            self.rates = _permute_rates(self.rates, perm)
+        self._decompose(initial)
         changed = self._adapt_smoothing(initial)
         self._make_ghosts()
         tree, self.nl = build_neighbour_list(p, self.scheme.list_mode, self.skin)
@@ -158,18 +198,17 @@ class Simulation:
         if initial:
             flag = np.ones(n, dtype=bool)
         else:
-            cnt = self.rates.nneigh
-            flag = np.abs(cnt - k) > sm["tolerance"] * k
-        if not np.any(flag):
+            flag = np.abs(self.rates.nneigh - k) > sm["tolerance"] * k
+        if self.comm.allreduce_sum(float(np.count_nonzero(flag))) == 0:
             return False
-        reach = self._make_ghosts(float(np.max(p.h[:n])) * 2.0)
+        reach = self._make_ghosts(self.comm.allreduce_max(float(np.max(p.h[:n], initial=0.0))) * 2.0)
         while True:
             hnew = smoothing_for_count(p, k)
-            if np.max(hnew) <= reach:
+            if self.comm.allreduce_max(float(np.max(hnew, initial=0.0))) <= reach:
                 break
             reach = self._make_ghosts(2.0 * reach)
         p.h[:n] = np.where(flag, hnew, p.h[:n])
-        self.counters.h_resets += int(np.count_nonzero(flag))
+        self.counters.h_resets += int(self.comm.allreduce_sum(float(np.count_nonzero(flag))))
         return True
 
     # ---------------------------------------------------------------- rates and steps
@@ -215,19 +254,20 @@ class Simulation:
     def conserved(self) -> dict[str, float]:
         p, n = self.p, self.p.nloc
         m, v = p.mass[:n], p.vel[:, :n]
-        ekin = 0.5 * float(np.sum(m * np.sum(v * v, axis=0)))
-        eint = float(np.sum(m * p.u[:n]))
-        out = {"mass": float(np.sum(m)), "energy": ekin + eint, "kinetic": ekin, "internal": eint,
-               "volume": float(np.sum(m / p.rho[:n]))}
+        vals = [0.5 * float(np.sum(m * np.sum(v * v, axis=0))), float(np.sum(m * p.u[:n])), float(np.sum(m)),
+                float(np.sum(m / p.rho[:n]))] + [float(np.sum(m * v[d])) for d in range(p.ndim)]
+        tot = self.comm.allreduce_sum(np.asarray(vals))
+        out = {"energy": float(tot[0] + tot[1]), "kinetic": float(tot[0]), "internal": float(tot[1]),
+               "mass": float(tot[2]), "volume": float(tot[3])}
         for d in range(p.ndim):
-            out[f"momentum_{'xyz'[d]}"] = float(np.sum(m * v[d]))
+            out[f"momentum_{'xyz'[d]}"] = float(tot[4 + d])
         return out
 
     def conservation_errors(self) -> dict[str, float]:
         c0, c1 = self.conserved0, self.conserved()
         n = self.p.nloc
-        # momentum scale: total mass times the largest sound speed at the start
-        pscale = c0["mass"] * float(np.max(self.p.cs[:n]))
+        # momentum scale: total mass times the largest sound speed at the end
+        pscale = c0["mass"] * self.comm.allreduce_max(float(np.max(self.p.cs[:n], initial=0.0)))
         out = {"energy_rel": (c1["energy"] - c0["energy"]) / c0["energy"],
                "mass_rel": (c1["mass"] - c0["mass"]) / c0["mass"],
                "volume_rel": (c1["volume"] - self.volume0) / self.volume0}
@@ -237,26 +277,26 @@ class Simulation:
         return out
 
     def state(self) -> State:
+        """Copy of this rank's local particles (errors reduce over ranks; see Reducer)."""
         p, n = self.p, self.p.nloc
         p.eos(self.phys.gamma)
-        order = np.argsort(p.ids[:n], kind="stable")
-        return State(self.t, p.pos[:, :n][:, order].copy(), p.vel[:, :n][:, order].copy(),
-                     p.rho[:n][order].copy(), p.u[:n][order].copy(), p.pres[:n][order].copy(),
-                     p.mass[:n][order].copy(), p.h[:n][order].copy())
+        return State(self.t, p.pos[:, :n].copy(), p.vel[:, :n].copy(), p.rho[:n].copy(), p.u[:n].copy(),
+                     p.pres[:n].copy(), p.mass[:n].copy(), p.h[:n].copy(), p.ids[:n].copy())
 
     def write_snapshot(self, number: int) -> None:
+        """Each rank writes its own file (GADGET multi-file layout) when run on several ranks."""
         if self.outdir is None:
             return
         p, n = self.p, self.p.nloc
         p.eos(self.phys.gamma)
         prefix = self.outdir / self.scene["output"]["prefix"]
-        path = snapshot_filename(prefix, number)
-        if self.comm.is_root:
-            write_snapshot(path, time=self.t, dim=p.ndim, box=self.box, pos=p.pos[:, :n], vel=p.vel[:, :n],
-                           mass=p.mass[:n], rho=p.rho[:n], u=p.u[:n], h=p.h[:n], ids=p.ids[:n],
-                           pressure=p.pres[:n], scene_toml=self.scene.to_toml(),
-                           code_version=__version__, units=UNITS)
-        self.snapshots.append(str(path))
+        size, rank = self.comm.size, self.comm.rank
+        path = snapshot_filename(prefix, number, rank, size)
+        write_snapshot(path, time=self.t, dim=p.ndim, box=self.box, pos=p.pos[:, :n], vel=p.vel[:, :n],
+                       mass=p.mass[:n], rho=p.rho[:n], u=p.u[:n], h=p.h[:n], ids=p.ids[:n],
+                       pressure=p.pres[:n], scene_toml=self.scene.to_toml(), code_version=__version__,
+                       units=UNITS, file_index=rank, num_files=size, num_total=self.ntotal)
+        self.snapshots.append(str(snapshot_filename(prefix, number) if size > 1 else path))
 
     def output_times(self) -> list[float]:
         t_end = float(self.scene["time"]["t_end"])
@@ -301,27 +341,37 @@ class Simulation:
         c = self.counters
         n = self.p.nloc
         final = self.records[-1]
-        errors = self.problem.errors(self.scene, final, final.t)
+        errors = self.problem.errors(self.scene, final, final.t, self.reducer)
         return {
             "scene": self.scene.path, "problem": self.scene["meta"]["problem"],
             "scheme": self.scheme.name, "order": self.scheme.order,
             "integrator": self.scene["time"]["integrator"], "dim": self.p.ndim,
-            "particles": int(n), "ranks": self.comm.size, "t_end": self.t,
+            "particles": int(self.ntotal), "ranks": self.comm.size, "t_end": self.t,
             "errors": errors,
-            "errors_at_outputs": [{"t": r.t, **self.problem.errors(self.scene, r, r.t)} for r in self.records],
+            "errors_at_outputs": [{"t": r.t, **self.problem.errors(self.scene, r, r.t, self.reducer)}
+                                  for r in self.records],
             "conservation": self.conservation_errors(),
             "steps": c.steps, "force_evaluations": c.evaluations, "rebuilds": c.rebuilds,
             "h_resets": c.h_resets, "fit_fallbacks": c.fit_fallbacks, "fit_failures": c.fit_failures,
             "wall_time_s": wall, "wall_breakdown_s": dict(c.wall),
-            "particle_updates_per_s": n * c.steps / wall if wall > 0 else 0.0,
-            "mean_neighbours": float(np.mean(self.rates.nneigh)) if self.rates.nneigh is not None else None,
-            "ghosts": int(self.p.nghost),
+            "particle_updates_per_s": self.ntotal * c.steps / wall if wall > 0 else 0.0,
+            "mean_neighbours": (self.comm.allreduce_sum(float(np.sum(self.rates.nneigh))) / self.ntotal
+                                if self.rates.nneigh is not None else None),
+            "ghosts": int(self.comm.allreduce_sum(float(self.p.nghost))),
+            "local_particles_per_rank": [int(x) for x in self.comm.allgather_counts(n)],
+            "halo_bytes_per_refresh": int(self.comm.allreduce_sum(float(self.domain.plan.bytes_per_refresh))),
+            "migrated_bytes": int(self.comm.allreduce_sum(float(self.domain.bytes_migrated))),
             "code_version": __version__,
         }
 
     def finish(self, metrics: dict) -> list[str]:
-        """Write metrics.json and the problem's plot (rank 0)."""
-        if self.outdir is None or not self.comm.is_root:
+        """Write metrics.json and the problem's plot (rank 0).  The plot gathers the particles
+        of the output records to rank 0 (plots are for runs small enough to look at)."""
+        if self.outdir is None:
+            return []
+        plots = self.scene["output"]["plots"]
+        records = [gather_state(self.comm, r) for r in self.records] if plots else []
+        if not self.comm.is_root:
             return []
         self.outdir.mkdir(parents=True, exist_ok=True)
         mpath = self.outdir / "metrics.json"
@@ -329,11 +379,27 @@ class Simulation:
         tmp.write_text(json.dumps(metrics, indent=2, default=float) + "\n")
         tmp.replace(mpath)
         written = [str(mpath)]
-        if self.scene["output"]["plots"]:
+        if plots:
             ppath = self.outdir / f"{self.scene['meta']['problem']}.png"
-            self.problem.plot(self.scene, self.records, ppath)
+            self.problem.plot(self.scene, records, ppath)
             written.append(str(ppath))
         return written
+
+
+def gather_state(comm: Comm, s: State) -> State:
+    """All ranks' particles of one record on every rank, sorted by ID (for plots only)."""
+    if comm.size == 1:
+        order = np.argsort(s.ids, kind="stable")
+    else:
+        cols = [s.pos, s.vel, s.rho[None], s.u[None], s.pres[None], s.mass[None], s.h[None],
+                s.ids.view(np.float64)[None]]
+        a = comm.allgatherv(np.vstack(cols))
+        nd = s.pos.shape[0]
+        s = State(s.t, a[:nd], a[nd:2 * nd], a[2 * nd], a[2 * nd + 1], a[2 * nd + 2], a[2 * nd + 3], a[2 * nd + 4],
+                  np.ascontiguousarray(a[2 * nd + 5]).view(np.uint64))
+        order = np.argsort(s.ids, kind="stable")
+    return State(s.t, s.pos[:, order], s.vel[:, order], s.rho[order], s.u[order], s.pres[order], s.mass[order],
+                 s.h[order], s.ids[order])
 
 
 def _progress(total: float, enabled: bool):

@@ -7,7 +7,7 @@ py.install_sources([
 py.install_sources(['analysis/__init__.py', 'analysis/riemann.py', 'analysis/simplewave.py'],
   subdir: 'gpmtree/analysis')
 py.install_sources(['io/__init__.py', 'io/snapshot.py'], subdir: 'gpmtree/io')
-py.install_sources(['parallel/__init__.py', 'parallel/comm.py'], subdir: 'gpmtree/parallel')
+py.install_sources(['parallel/__init__.py', 'parallel/comm.py', 'parallel/domain.py'], subdir: 'gpmtree/parallel')
 py.install_sources(['problems/__init__.py', 'problems/base.py', 'problems/soundwave.py',
     'problems/sod.py', 'problems/steepening.py'],
   subdir: 'gpmtree/problems')

@@ -34,9 +34,8 @@ class Particles:
     h: np.ndarray  # kernel support radius
     ids: np.ndarray  # uint64, unique, from 1
     nloc: int
-    # ghost bookkeeping: ghost k (stored at nloc + k) copies local ghost_src[k], shifted
-    ghost_src: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    ghost_shift: np.ndarray | None = None  # (ndim, nghost)
+    # the halo (gpmtree.parallel.domain.Domain) that fills the ghost entries; None: no ghosts
+    halo: object | None = None
     pres: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cs: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -73,40 +72,54 @@ class Particles:
         self.vel = np.asfortranarray(self.vel[:, :n][:, perm])
         for name in ("mass", "rho", "u", "h", "ids"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[:n][perm]))
-        self.ghost_src = np.zeros(0, dtype=np.int64)
-        self.ghost_shift = None
 
-    def set_ghosts(self, src: np.ndarray, shift: np.ndarray) -> None:
-        """Append ghost copies of local particles src, displaced by shift (ndim, nghost)."""
+    def replace_local(self, cols: dict[str, np.ndarray]) -> None:
+        """New set of local particles (after migration); ghosts are dropped."""
+        self.pos = np.asfortranarray(cols["pos"])
+        self.vel = np.asfortranarray(cols["vel"])
+        for name in ("mass", "rho", "u", "h", "ids"):
+            setattr(self, name, np.ascontiguousarray(cols[name]))
+        self.nloc = int(self.pos.shape[1])
+
+    def local_columns(self) -> dict[str, np.ndarray]:
         n = self.nloc
-        self.ghost_src = np.ascontiguousarray(src, dtype=np.int64)
-        self.ghost_shift = np.asfortranarray(shift, dtype=np.float64)
-        ng = src.size
+        return {"pos": self.pos[:, :n], "vel": self.vel[:, :n], "mass": self.mass[:n], "rho": self.rho[:n],
+                "u": self.u[:n], "h": self.h[:n], "ids": self.ids[:n]}
+
+    def resize_ghosts(self, nghost: int) -> None:
+        """Make room for nghost ghosts after the local particles (their values undefined)."""
+        n = self.nloc
         for name in ("pos", "vel"):
             a = getattr(self, name)[:, :n]
-            b = np.empty((self.ndim, n + ng), dtype=np.float64, order="F")
+            b = np.empty((self.ndim, n + nghost), dtype=np.float64, order="F")
             b[:, :n] = a
             setattr(self, name, b)
         for name in ("mass", "rho", "u", "h", "ids"):
             a = getattr(self, name)[:n]
-            b = np.empty(n + ng, dtype=a.dtype)
+            b = np.empty(n + nghost, dtype=a.dtype)
             b[:n] = a
             setattr(self, name, b)
-        self.refresh_ghosts()
 
-    def refresh_ghosts(self, names: tuple[str, ...] = ("pos", "vel", "mass", "rho", "u", "h", "ids")) -> None:
-        """Copy the fields of each ghost's source particle (positions shifted)."""
-        n, src = self.nloc, self.ghost_src
-        if src.size == 0:
+    def refresh_ghosts(self, names: tuple[str, ...] = ("pos", "vel", "rho", "u")) -> None:
+        """Fill the ghosts' fields from their owners (positions shifted by periodic images)."""
+        if self.halo is None:  # the exchange is collective: every rank calls it
             return
-        for name in names:
-            a = getattr(self, name)
-            if a.ndim == 2:
-                a[:, n:] = a[:, src]
-                if name == "pos":
-                    a[:, n:] += self.ghost_shift
-            else:
-                a[n:] = a[src]
+        n = self.nloc
+        names = tuple(sorted(names, key=lambda x: x != "pos"))  # positions first (shifted)
+        floats = [x for x in names if x != "ids"]
+        if floats:
+            got = self.halo.exchange([getattr(self, x)[..., :n] for x in floats], shift_first=floats[0] == "pos")
+            row = 0
+            for x in floats:
+                a = getattr(self, x)
+                if a.ndim == 2:
+                    a[:, n:] = got[row: row + self.ndim]
+                    row += self.ndim
+                else:
+                    a[n:] = got[row]
+                    row += 1
+        if "ids" in names:
+            self.ids[n:] = self.halo.exchange([self.ids[:n]])[0]
 
     def eos(self, gamma: float) -> None:
         """P = (gamma - 1) rho e and c_s = sqrt(gamma P / rho) for all particles (eq. 10)."""

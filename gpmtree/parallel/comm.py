@@ -14,6 +14,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
+
+def _mpi_type(dtype: np.dtype):
+    from mpi4py import MPI
+
+    return {np.dtype(np.float64): MPI.DOUBLE, np.dtype(np.int64): MPI.INT64_T,
+            np.dtype(np.uint64): MPI.UINT64_T, np.dtype(np.int32): MPI.INT32_T}[np.dtype(dtype)]
+
 
 def _under_mpirun() -> bool:
     keys = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")
@@ -51,6 +60,54 @@ class Comm:
         from mpi4py import MPI
 
         return float(self.mpi.allreduce(x, op=MPI.MAX))
+
+    def allreduce_sum(self, x):
+        """Sum over ranks of a float or a float64 array (returned as the same kind)."""
+        if self.mpi is None:
+            return x
+        from mpi4py import MPI
+
+        if np.isscalar(x):
+            return float(self.mpi.allreduce(float(x), op=MPI.SUM))
+        a = np.ascontiguousarray(x, dtype=np.float64)
+        out = np.empty_like(a)
+        self.mpi.Allreduce(a, out, op=MPI.SUM)
+        return out
+
+    def allgather_counts(self, n: int) -> np.ndarray:
+        if self.mpi is None:
+            return np.array([n], dtype=np.int64)
+        return np.asarray(self.mpi.allgather(int(n)), dtype=np.int64)
+
+    def allgatherv(self, a: np.ndarray) -> np.ndarray:
+        """Concatenate the rows-last arrays (k, n_r) of all ranks, in rank order: (k, sum n_r)."""
+        a = np.ascontiguousarray(a)
+        if self.mpi is None:
+            return a.copy()
+        k = a.shape[0]
+        counts = self.allgather_counts(a.shape[1])
+        flat = np.ascontiguousarray(a.T)  # (n, k): one particle's values contiguous
+        out = np.empty((int(counts.sum()), k), dtype=a.dtype)
+        self.mpi.Allgatherv(flat, [out, counts * k])
+        return np.ascontiguousarray(out.T)
+
+    def alltoallv(self, a: np.ndarray, send_counts: np.ndarray) -> np.ndarray:
+        """Exchange columns of a (k, n): the first send_counts[0] columns go to rank 0, and so
+        on; returns the received columns (k, m) ordered by source rank (buffer-based, no pickle)."""
+        a = np.asarray(a)
+        if self.mpi is None:
+            return np.array(a, copy=True)
+        k = a.shape[0]
+        send_counts = np.asarray(send_counts, dtype=np.int64)
+        recv_counts = np.empty_like(send_counts)
+        self.mpi.Alltoall(send_counts, recv_counts)
+        flat = np.ascontiguousarray(a.T)
+        out = np.empty((int(recv_counts.sum()), k), dtype=a.dtype)
+        sd = np.concatenate([[0], np.cumsum(send_counts)[:-1]]) * k
+        rd = np.concatenate([[0], np.cumsum(recv_counts)[:-1]]) * k
+        self.mpi.Alltoallv([flat, send_counts * k, sd, _mpi_type(a.dtype)],
+                           [out, recv_counts * k, rd, _mpi_type(a.dtype)])
+        return np.ascontiguousarray(out.T)
 
     def barrier(self) -> None:
         if self.mpi is not None:

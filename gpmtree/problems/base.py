@@ -34,6 +34,27 @@ class State:
     pres: np.ndarray
     mass: np.ndarray
     h: np.ndarray
+    ids: np.ndarray
+
+
+@dataclass
+class Reducer:
+    """Global reductions over ranks for error measures (a serial run reduces over nothing)."""
+
+    comm: object = None  # gpmtree.parallel.Comm
+
+    def sum(self, x):
+        return x if self.comm is None else self.comm.allreduce_sum(x)
+
+    def max(self, x: float) -> float:
+        return float(x) if self.comm is None else self.comm.allreduce_max(float(x))
+
+    def mean(self, x: np.ndarray) -> float:
+        tot = self.sum(np.array([float(np.sum(x)), float(x.size)]))
+        return float(tot[0] / tot[1])
+
+    def amax(self, x: np.ndarray) -> float:
+        return self.max(float(np.max(x, initial=-np.inf)))
 
 
 class ProblemModule(Protocol):
@@ -42,7 +63,7 @@ class ProblemModule(Protocol):
 
     def initial_conditions(self, scene: Scene) -> Setup: ...
     def reference(self, scene: Scene, x: np.ndarray, t: float) -> dict: ...
-    def errors(self, scene: Scene, state: State, t: float) -> dict: ...
+    def errors(self, scene: Scene, state: State, t: float, red: Reducer) -> dict: ...
     def plot(self, scene: Scene, records: list[State], path) -> None: ...
 
 
@@ -61,9 +82,11 @@ def default_positions(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return pos, np.full(npart, float(np.prod(box)) / npart)
 
 
-def redundant_scatter(x: np.ndarray, v: np.ndarray, nbins: int, lo: float, length: float) -> float:
+def redundant_scatter(x: np.ndarray, v: np.ndarray, nbins: int, lo: float, length: float,
+                      red: Reducer | None = None) -> float:
     """RMS deviation of v from its mean in bins of x: the scatter across redundant directions."""
+    red = red or Reducer()
     b = np.clip(((x - lo) / length * nbins).astype(int), 0, nbins - 1)
-    cnt = np.bincount(b, minlength=nbins)
-    mean = np.bincount(b, weights=v, minlength=nbins) / np.maximum(cnt, 1)
-    return float(np.sqrt(np.mean((v - mean[b]) ** 2)))
+    cnt = red.sum(np.bincount(b, minlength=nbins).astype(np.float64))
+    mean = red.sum(np.bincount(b, weights=v, minlength=nbins)) / np.maximum(cnt, 1)
+    return float(np.sqrt(red.mean((v - mean[b]) ** 2)))

@@ -21,7 +21,7 @@ import numpy as np
 
 from gpmtree.analysis.riemann import exact_riemann
 from gpmtree.ics import arrange
-from gpmtree.problems.base import Setup, State, box_of, default_positions, redundant_scatter
+from gpmtree.problems.base import Reducer, Setup, State, box_of, default_positions, redundant_scatter
 from gpmtree.scene import Key, Scene
 
 DESCRIPTION = "Sod shock tube against the exact Riemann solution"
@@ -98,20 +98,21 @@ def reference(scene: Scene, x: np.ndarray, t: float) -> dict[str, np.ndarray]:
     return {"rho": sol["rho"], "vx": sol["v"], "p": sol["p"], "u": sol["u"]}
 
 
-def errors(scene: Scene, state: State, t: float) -> dict[str, float]:
+def errors(scene: Scene, state: State, t: float, red: Reducer | None = None) -> dict[str, float]:
+    red = red or Reducer()
     m = np.abs(state.pos[0]) < scene["problem"]["measure"]
     x = state.pos[:, m]
     ref = reference(scene, x, t)
-    out = {
-        "rho_L1": float(np.mean(np.abs(state.rho[m] - ref["rho"]))),
-        "p_L1": float(np.mean(np.abs(state.pres[m] - ref["p"]))),
-        "v_L1": float(np.mean(np.abs(state.vel[0, m] - ref["vx"]))),
-        "e_L1": float(np.mean(np.abs(state.u[m] - ref["u"]))),
-        "measured_particles": int(np.count_nonzero(m)),
-    }
+    sums = red.sum(np.array([np.sum(np.abs(state.rho[m] - ref["rho"])), np.sum(np.abs(state.pres[m] - ref["p"])),
+                             np.sum(np.abs(state.vel[0, m] - ref["vx"])), np.sum(np.abs(state.u[m] - ref["u"])),
+                             float(np.count_nonzero(m))]))
+    cnt = max(sums[4], 1.0)
+    out = {"rho_L1": float(sums[0] / cnt), "p_L1": float(sums[1] / cnt), "v_L1": float(sums[2] / cnt),
+           "e_L1": float(sums[3] / cnt), "measured_particles": int(sums[4])}
     if state.pos.shape[0] > 1:
         w = 2.0 * scene["problem"]["measure"]
-        out["rho_scatter_redundant"] = redundant_scatter(x[0], state.rho[m], scene["problem"]["bins"], -0.5 * w, w)
+        out["rho_scatter_redundant"] = redundant_scatter(x[0], state.rho[m], scene["problem"]["bins"], -0.5 * w, w,
+                                                         red)
     return out
 
 

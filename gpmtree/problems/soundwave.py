@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpmtree.problems.base import Setup, State, box_of, default_positions, redundant_scatter
+from gpmtree.problems.base import Reducer, Setup, State, box_of, default_positions, redundant_scatter
 from gpmtree.scene import Key, Scene
 
 DESCRIPTION = "right-moving linear sound wave against the analytic solution"
@@ -55,17 +55,20 @@ def reference(scene: Scene, x: np.ndarray, t: float) -> dict[str, np.ndarray]:
     return {"vx": a * cs * np.sin(phase), "rho": rho, "u": u, "p": (g - 1.0) * rho * u}
 
 
-def fit_sinusoid(x: np.ndarray, v: np.ndarray, k: float) -> tuple[float, float]:
-    """Least-squares v ~ c + A sin(k x - phi); returns (A, phi)."""
+def fit_sinusoid(x: np.ndarray, v: np.ndarray, k: float, red: Reducer | None = None) -> tuple[float, float]:
+    """Least-squares v ~ c + A sin(k x - phi) over all ranks' particles; returns (A, phi)."""
+    red = red or Reducer()
     m = np.column_stack([np.sin(k * x), np.cos(k * x), np.ones_like(x)])
-    (a, b, _), *_ = np.linalg.lstsq(m, v, rcond=None)
+    normal = red.sum(np.concatenate([(m.T @ m).ravel(), m.T @ v]))
+    a, b, _ = np.linalg.solve(normal[:9].reshape(3, 3), normal[9:])
     return float(np.hypot(a, b)), float(np.arctan2(-b, a))
 
 
-def errors(scene: Scene, state: State, t: float) -> dict[str, float]:
+def errors(scene: Scene, state: State, t: float, red: Reducer | None = None) -> dict[str, float]:
+    red = red or Reducer()
     a, cs, _, k, _ = _params(scene)
     x, vx = state.pos[0], state.vel[0]
-    amp, phi = fit_sinusoid(x, vx, k)
+    amp, phi = fit_sinusoid(x, vx, k, red)
     dphi = float(np.angle(np.exp(1j * (phi - k * cs * t))))
     ref = reference(scene, state.pos, t)
     dv = (vx - ref["vx"]) / (a * cs)
@@ -75,12 +78,12 @@ def errors(scene: Scene, state: State, t: float) -> dict[str, float]:
         "amplitude_rel": amp / (a * cs) - 1.0,
         "phase_rad": dphi,
         "phase_speed_rel": dphi / (k * cs * t) if t > 0 else 0.0,
-        "v_L1": float(np.mean(np.abs(dv))),
-        "v_Linf": float(np.max(np.abs(dv))),
-        "scatter_redundant": redundant_scatter(x, vx, nbins, origin[0], box[0]) / (a * cs),
+        "v_L1": red.mean(np.abs(dv)),
+        "v_Linf": red.amax(np.abs(dv)),
+        "scatter_redundant": redundant_scatter(x, vx, nbins, origin[0], box[0], red) / (a * cs),
     }
     if state.pos.shape[0] > 1:
-        out["v_transverse_rms"] = float(np.sqrt(np.mean(state.vel[1:] ** 2))) / (a * cs)
+        out["v_transverse_rms"] = float(np.sqrt(red.mean(np.sum(state.vel[1:] ** 2, axis=0)))) / (a * cs)
     return out
 
 

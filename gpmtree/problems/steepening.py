@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from gpmtree.analysis.simplewave import shock_time, simple_wave
-from gpmtree.problems.base import Setup, State, box_of, default_positions, redundant_scatter
+from gpmtree.problems.base import Reducer, Setup, State, box_of, default_positions, redundant_scatter
 from gpmtree.scene import Key, Scene
 
 DESCRIPTION = "nonlinear sound wave steepening against the method of characteristics"
@@ -54,7 +54,8 @@ def shock(scene: Scene) -> float:
     return shock_time(a, g, c0=c0, length=length)
 
 
-def errors(scene: Scene, state: State, t: float) -> dict[str, float]:
+def errors(scene: Scene, state: State, t: float, red: Reducer | None = None) -> dict[str, float]:
+    red = red or Reducer()
     a, _, _, c0, length = _args(scene)
     out: dict[str, float] = {"shock_time": shock(scene)}
     if t >= out["shock_time"]:
@@ -63,9 +64,10 @@ def errors(scene: Scene, state: State, t: float) -> dict[str, float]:
     dv = (state.vel[0] - ref["vx"]) / (a * c0)
     origin, _ = box_of(scene)
     nbins = scene["problem"]["bins"] or int(scene["particles"]["n"][0])
-    out.update({"v_L1": float(np.mean(np.abs(dv))), "v_Linf": float(np.max(np.abs(dv))),
-                "rho_L1": float(np.mean(np.abs(state.rho - ref["rho"]))),
-                "scatter_redundant": redundant_scatter(state.pos[0], state.vel[0], nbins, origin[0], length) / (a * c0)})
+    out.update({"v_L1": red.mean(np.abs(dv)), "v_Linf": red.amax(np.abs(dv)),
+                "rho_L1": red.mean(np.abs(state.rho - ref["rho"])),
+                "scatter_redundant": redundant_scatter(state.pos[0], state.vel[0], nbins, origin[0], length, red)
+                / (a * c0)})
     return out
 
 

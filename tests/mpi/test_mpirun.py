@@ -1,5 +1,6 @@
-"""Runs under mpirun.  Until the domain decomposition lands (issue "MPI"), every rank runs the
-whole computation; the results must equal a serial run exactly and only rank 0 writes."""
+"""MPI against serial (issue "MPI"): fixed-step runs on 2 ranks agree with one rank to
+round-off in every field; a single rank under mpirun is bit-identical to a plain run; an
+exception on one rank aborts the job with the rank and the reason."""
 
 from __future__ import annotations
 
@@ -9,39 +10,82 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from conftest import RUNS
 
+from gpmtree.io.snapshot import read_snapshot
+
 pytestmark = [pytest.mark.mpi, pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not found")]
 
-ARGS = ["run", str(RUNS / "hydro/soundwave_2d.toml"), "--quiet", "--set", "time.max_steps=100",
-        "--set", "time.t_end=1.0", "--set", "output.times=[]"]
+ENV = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+           OMP_NUM_THREADS="1")
+
+CASES = {
+    # linear wave, 100 fixed steps
+    "wave": ("hydro/soundwave_2d.toml", "time.dt_fixed=1e-3", "time.t_end=0.1", "output.times=[]"),
+    # Sod tube to t = 0.1 (coarse), fixed steps
+    "sod": ("hydro/sod_2d.toml", "particles.n=[200,5]", "smoothing.h=0.03", "time.dt_fixed=2e-4",
+            "time.t_end=0.1", "output.times=[]"),
+    # 3-D random particles with variable h (45 neighbours), 100 fixed steps
+    "random3d": ("hydro/fig6_gpm.toml", "time.integrator=kdk", "time.dt_fixed=1e-3", "time.t_end=0.1",
+                 "output.times=[]"),
+}
 
 
-def launch(np_: int | None, out, tmp_path):
-    env = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMP_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "gpmtree", *ARGS, "--out", str(out)]
+def launch(case: str, np_: int | None, out) -> dict:
+    scene, *ov = CASES[case]
+    cmd = [sys.executable, "-m", "gpmtree", "run", str(RUNS / scene), "--quiet", "--out", str(out),
+           *[a for o in ov + ["output.plots=false"] for a in ("--set", o)]]
     if np_ is not None:
         cmd = ["mpirun", "-n", str(np_), "--oversubscribe", *cmd]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=out.parent, timeout=600)
     assert r.returncode == 0, r.stderr
     return json.loads((out / "metrics.json").read_text())
 
 
-def test_mpirun_matches_serial(tmp_path):
-    serial = launch(None, tmp_path / "serial", tmp_path)
-    one = launch(1, tmp_path / "one", tmp_path)
-    two = launch(2, tmp_path / "two", tmp_path)
-    assert serial["errors"] == one["errors"] == two["errors"]
-    assert serial["conservation"] == two["conservation"]
-    assert two["ranks"] == 2
-    assert not list((tmp_path / "two").glob("*.tmp"))
+def final_snapshot(out):
+    s = read_snapshot(out / "snap_001") if (out / "snap_001.0.hdf5").exists() else read_snapshot(out / "snap_001.hdf5")
+    o = np.argsort(s.ids)
+    return s, o
+
+
+FIELDS = ("pos", "vel", "rho", "u", "h", "mass", "pressure")
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_two_ranks_agree_with_one(case, tmp_path):
+    m1 = launch(case, None, tmp_path / "serial")
+    m2 = launch(case, 2, tmp_path / "two")
+    assert m1["steps"] == m2["steps"] and m2["ranks"] == 2
+    assert min(m2["local_particles_per_rank"]) > 0            # both ranks own particles
+    assert len(list((tmp_path / "two").glob("snap_001.*.hdf5"))) == 2   # one file per rank
+    a, oa = final_snapshot(tmp_path / "serial")
+    b, ob = final_snapshot(tmp_path / "two")
+    assert np.array_equal(a.ids[oa], b.ids[ob])
+    for f in FIELDS:
+        x, y = getattr(a, f)[..., oa], getattr(b, f)[..., ob]
+        rel = np.max(np.abs(x - y)) / max(np.max(np.abs(x)), 1e-300)
+        assert rel <= 1e-9, (f, rel)
+
+
+def test_one_rank_under_mpirun_is_bit_identical(tmp_path):
+    launch("wave", None, tmp_path / "plain")
+    launch("wave", 1, tmp_path / "one")
+    a, oa = final_snapshot(tmp_path / "plain")
+    b, ob = final_snapshot(tmp_path / "one")
+    for f in FIELDS:
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+
+
+def test_two_rank_snapshot_loads_in_yt_as_one(tmp_path):
+    yt = pytest.importorskip("yt", reason="yt is not installed (optional test dependency)")
+    m = launch("wave", 2, tmp_path / "two")
+    ds = yt.load(str(tmp_path / "two" / "snap_001.0.hdf5"))
+    assert ds.all_data()[("PartType0", "Coordinates")].shape[0] == m["particles"]
 
 
 def test_failure_on_a_rank_aborts_the_job(tmp_path):
-    """An exception on any rank ends the whole job with the rank and the reason, no hang."""
-    env = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     code = ("from gpmtree.parallel import get_comm\n"
             "c = get_comm()\n"
             "def f():\n"
@@ -49,6 +93,6 @@ def test_failure_on_a_rank_aborts_the_job(tmp_path):
             "    c.barrier(); return 0\n"
             "c.abort_on_error(f)\n")
     r = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", sys.executable, "-c", code], capture_output=True,
-                       text=True, env=env, cwd=tmp_path, timeout=120)
+                       text=True, env=ENV, cwd=tmp_path, timeout=120)
     assert r.returncode != 0
     assert "rank 1" in r.stderr and "boom on purpose" in r.stderr

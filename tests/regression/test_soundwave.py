@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from conftest import run_scene
 
+from gpmtree.driver import gather_state
+
 
 @pytest.fixture(scope="module")
 def wave2d():
@@ -42,7 +44,7 @@ def test_2d_and_3d_agree(wave2d):
     sim2, m2 = wave2d
     sim3, m3 = run_scene("hydro/soundwave_fig2.toml", "time.t_end=1.0", "output.times=[]",
                          "time.integrator=kdk", "time.cfl=0.1")
-    a, b = sim2.records[-1], sim3.records[-1]
+    a, b = gather_state(sim2.comm, sim2.records[-1]), gather_state(sim3.comm, sim3.records[-1])
     assert np.allclose(a.pos[:2], b.pos[:2], atol=1e-6)   # same particles (sorted by ID)
     # both are second-order fits with the same h; the 3-D sphere and the 2-D disc differ only in
     # the O((kh)^2) truncation coefficient: the difference must stay well below either run's

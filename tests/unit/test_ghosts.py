@@ -8,8 +8,10 @@ import itertools
 import numpy as np
 import pytest
 
-from gpmtree.ghosts import periodic_images, wrap_positions
-from gpmtree.tree import build_tree, neighbours
+from gpmtree.ghosts import wrap_positions
+from gpmtree.parallel import get_comm
+from gpmtree.parallel.domain import Domain
+from gpmtree.tree import build_tree, curve_order, neighbours
 
 
 def brute_image_pairs(pos, box, periodic, h):
@@ -34,9 +36,11 @@ def test_neighbours_through_ghosts_match_all_images(box, periodic, rng):
     ndim = box.size
     n = 150
     pos = np.asfortranarray(rng.uniform(0, 1, size=(ndim, n)) * box[:, None])
+    pos = np.asfortranarray(pos[:, curve_order(pos)])      # the halo expects curve order
     h = 0.08
     origin = np.zeros(ndim)
-    src, shift = periodic_images(pos, origin, box, np.asarray(periodic), h)
+    plan = Domain(get_comm(), origin, box, np.asarray(periodic)).make_plan(pos, h)
+    src, shift = plan.send_idx, plan.send_shift           # serial: every ghost is a self-image
     allpos = np.asfortranarray(np.hstack([pos, pos[:, src] + shift]))
     rad = np.full(allpos.shape[1], h)
     tree = build_tree(allpos, rad)

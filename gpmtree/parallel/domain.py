@@ -1,0 +1,160 @@
+"""Domain decomposition along the Morton curve, particle migration, and the ghost halo.
+
+Decomposition (at every tree rebuild): particles get Morton keys in the global domain cube
+(the same curve the tree sorts by); rank r owns the contiguous key range
+[s_{r-1}, s_r).  The splitters s_r are found by a bisection on the key, each step one
+allreduce of the cost below the candidate keys, so that every rank holds an equal share of
+the measured cost (the length of each particle's neighbour-list row: the work of its force
+loop), not of the particle count.  Migration moves every per-particle column with buffer
+collectives (Alltoallv on numpy arrays; no pickling).
+
+Halo (ghosts): each rank publishes the bounding boxes of up to ``NBOX`` consecutive chunks of
+its curve-ordered particles (compact cells of the curve).  A particle, or any of its periodic
+images, is sent to rank r (itself included, for images) when it lies within ``reach`` of one
+of r's boxes: a ghost within R_i <= reach of a local particle i is always within reach of
+i's box, so the halo is exact.  The plan (indices, shifts, counts) is kept until the next
+rebuild; ghost fields are refreshed through it before every force evaluation (``refresh``).
+This also gives periodic images of boxes thinner than 2h (shifts up to ceil(reach/L)).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpmtree.parallel.comm import Comm
+from gpmtree.tree import morton_keys
+
+NBOX = 64  # boxes published per rank
+
+
+@dataclass
+class HaloPlan:
+    send_idx: np.ndarray  # (nsend,) local indices, grouped by destination rank
+    send_shift: np.ndarray  # (ndim, nsend) added to positions on the way
+    send_counts: np.ndarray  # (size,)
+    nrecv: int
+    bytes_per_refresh: int = 0
+
+
+class Domain:
+    def __init__(self, comm: Comm, origin: np.ndarray, box: np.ndarray, periodic: np.ndarray):
+        self.comm = comm
+        self.origin = np.asarray(origin, dtype=float)
+        self.box = np.asarray(box, dtype=float)
+        self.periodic = np.asarray(periodic, dtype=bool)
+        self.width = float(np.max(self.box))
+        self.ndim = self.origin.size
+        self.plan: HaloPlan | None = None
+        self.bytes_migrated = 0
+
+    # ------------------------------------------------------------------ decomposition
+    def curve(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(sorted keys, 0-based permutation) of local positions in the global domain cube."""
+        keys, perm = morton_keys(np.asfortranarray(pos), lo=self.origin, width=self.width)
+        return keys, perm.astype(np.intp)
+
+    def splitters(self, keys: np.ndarray, cost: np.ndarray) -> np.ndarray:
+        """size-1 keys cutting the curve into equal-cost ranges (keys sorted, cost aligned)."""
+        comm, size = self.comm, self.comm.size
+        cum = np.concatenate([[0.0], np.cumsum(cost, dtype=np.float64)])
+        total = comm.allreduce_sum(float(cum[-1]))
+        target = total * np.arange(1, size) / size
+        lo = np.full(size - 1, 0, dtype=np.int64)
+        hi = np.full(size - 1, np.iinfo(np.int64).max, dtype=np.int64)
+        for _ in range(64):
+            mid = lo + (hi - lo) // 2
+            below = comm.allreduce_sum(cum[np.searchsorted(keys, mid, side="left")])
+            move = below < target
+            lo = np.where(move, mid + 1, lo)
+            hi = np.where(move, hi, mid)
+            if np.all(lo >= hi):
+                break
+        return hi
+
+    def migrate(self, columns: dict[str, np.ndarray], dest: np.ndarray) -> dict[str, np.ndarray]:
+        """Send every column's entries to their destination ranks; 1-D or (k, n) arrays."""
+        size = self.comm.size
+        order = np.argsort(dest, kind="stable")
+        counts = np.bincount(dest, minlength=size).astype(np.int64)
+        out = {}
+        for name, a in columns.items():
+            a2 = a[None, :] if a.ndim == 1 else a
+            got = self.comm.alltoallv(a2[:, order], counts)
+            self.bytes_migrated += int(a2[:, order].nbytes)
+            out[name] = got[0] if a.ndim == 1 else np.asfortranarray(got)
+        return out
+
+    # ------------------------------------------------------------------ halo
+    def _boxes(self, pos: np.ndarray) -> np.ndarray:
+        """(2 ndim, nb) bounding boxes of consecutive chunks of the (curve-ordered) particles."""
+        n = pos.shape[1]
+        if n == 0:
+            return np.zeros((2 * self.ndim, 0))
+        nb = min(NBOX, n)
+        edges = np.linspace(0, n, nb + 1).astype(int)
+        lo = np.minimum.reduceat(pos, edges[:-1], axis=1)
+        hi = np.maximum.reduceat(pos, edges[:-1], axis=1)
+        return np.vstack([lo, hi])
+
+    def _shifts(self, reach: float) -> list[np.ndarray]:
+        ranges = [range(-int(np.ceil(reach / self.box[d])), int(np.ceil(reach / self.box[d])) + 1)
+                  if self.periodic[d] else range(0, 1) for d in range(self.ndim)]
+        return [np.asarray(s, dtype=float) * self.box for s in itertools.product(*ranges)]
+
+    def make_plan(self, pos: np.ndarray, reach: float) -> HaloPlan:
+        comm, me, nd = self.comm, self.comm.rank, self.ndim
+        boxes = self._boxes(pos)
+        counts = comm.allgather_counts(boxes.shape[1])
+        allboxes = comm.allgatherv(boxes)
+        owner = np.repeat(np.arange(comm.size), counts)
+        glo, ghi = self.origin - reach, self.origin + self.box + reach
+        idx_parts: list[list[np.ndarray]] = [[] for _ in range(comm.size)]
+        sh_parts: list[list[np.ndarray]] = [[] for _ in range(comm.size)]
+        for s in self._shifts(reach):
+            xs = pos + s[:, None]
+            zero = not np.any(s)
+            cand = np.nonzero(np.all((xs >= glo[:, None]) & (xs <= ghi[:, None]), axis=0))[0] if not zero \
+                else np.arange(pos.shape[1])
+            if cand.size == 0:
+                continue
+            xc = xs[:, cand]
+            for r in range(comm.size):
+                if zero and r == me:
+                    continue
+                bx = allboxes[:, owner == r]
+                if bx.shape[1] == 0:
+                    continue
+                blo, bhi = bx[:nd] - reach, bx[nd:] + reach
+                ulo, uhi = blo.min(axis=1), bhi.max(axis=1)
+                pre = np.all((xc >= ulo[:, None]) & (xc <= uhi[:, None]), axis=0)
+                sub = np.nonzero(pre)[0]
+                if sub.size == 0:
+                    continue
+                xsub = xc[:, sub]
+                hit = np.zeros(sub.size, dtype=bool)
+                for b in range(bx.shape[1]):
+                    hit |= np.all((xsub >= blo[:, b:b + 1]) & (xsub <= bhi[:, b:b + 1]), axis=0)
+                sel = cand[sub[hit]]
+                if sel.size:
+                    idx_parts[r].append(sel)
+                    sh_parts[r].append(np.repeat(s[:, None], sel.size, axis=1))
+        send_idx = np.concatenate([np.concatenate(p) if p else np.zeros(0, dtype=np.intp) for p in idx_parts])
+        shifts = [np.hstack(p) if p else np.zeros((nd, 0)) for p in sh_parts]
+        send_shift = np.asfortranarray(np.hstack(shifts))
+        send_counts = np.array([sum(x.size for x in p) for p in idx_parts], dtype=np.int64)
+        recv = comm.alltoallv(np.zeros((1, send_idx.size)), send_counts)
+        self.plan = HaloPlan(send_idx.astype(np.intp), send_shift, send_counts, int(recv.shape[1]))
+        return self.plan
+
+    def exchange(self, columns: list[np.ndarray], shift_first: bool = False) -> np.ndarray:
+        """Send the planned particles' values of the stacked columns (k, nloc) -> (k, nrecv).
+        With shift_first, the first ndim rows are positions and get the periodic shift."""
+        plan = self.plan
+        a = np.vstack([c[None, :] if c.ndim == 1 else c for c in columns])[:, plan.send_idx]
+        if shift_first:
+            a[: self.ndim] += plan.send_shift
+        plan.bytes_per_refresh = int(a.nbytes)
+        return self.comm.alltoallv(a, plan.send_counts)
