@@ -36,7 +36,7 @@ class HaloPlan:
     send_shift: np.ndarray  # (ndim, nsend) added to positions on the way
     send_counts: np.ndarray  # (size,)
     nrecv: int
-    bytes_per_refresh: int = 0
+    bytes_per_refresh: int = 0  # bytes sent to other ranks by the last refresh
 
 
 class Domain:
@@ -48,7 +48,7 @@ class Domain:
         self.width = float(np.max(self.box))
         self.ndim = self.origin.size
         self.plan: HaloPlan | None = None
-        self.bytes_migrated = 0
+        self.bytes_migrated = 0  # bytes sent to other ranks by all migrations so far
 
     # ------------------------------------------------------------------ decomposition
     def curve(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -83,7 +83,7 @@ class Domain:
         for name, a in columns.items():
             a2 = a[None, :] if a.ndim == 1 else a
             got = self.comm.alltoallv(a2[:, order], counts)
-            self.bytes_migrated += int(a2[:, order].nbytes)
+            self.bytes_migrated += int(a2.itemsize * a2.shape[0] * (dest.size - counts[self.comm.rank]))
             out[name] = got[0] if a.ndim == 1 else np.asfortranarray(got)
         return out
 
@@ -156,5 +156,5 @@ class Domain:
         a = np.vstack([c[None, :] if c.ndim == 1 else c for c in columns])[:, plan.send_idx]
         if shift_first:
             a[: self.ndim] += plan.send_shift
-        plan.bytes_per_refresh = int(a.nbytes)
+        plan.bytes_per_refresh = int(a.itemsize * a.shape[0] * (a.shape[1] - plan.send_counts[self.comm.rank]))
         return self.comm.alltoallv(a, plan.send_counts)
