@@ -353,7 +353,7 @@ class Simulation:
             "conservation": self.conservation_errors(),
             "steps": c.steps, "force_evaluations": c.evaluations, "rebuilds": c.rebuilds,
             "h_resets": c.h_resets, "fit_fallbacks": c.fit_fallbacks, "fit_failures": c.fit_failures,
-            "wall_time_s": wall, "wall_breakdown_s": dict(c.wall),
+            "wall_time_s": wall, "wall_breakdown_s": dict(c.wall), "wall_parallel_s": dict(self.domain.wall),
             "particle_updates_per_s": self.ntotal * c.steps / wall if wall > 0 else 0.0,
             "mean_neighbours": (self.comm.allreduce_sum(float(np.sum(self.rates.nneigh))) / self.ntotal
                                 if self.rates.nneigh is not None else None),

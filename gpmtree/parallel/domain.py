@@ -20,6 +20,7 @@ This also gives periodic images of boxes thinner than 2h (shifts up to ceil(reac
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,7 @@ class Domain:
         self.ndim = self.origin.size
         self.plan: HaloPlan | None = None
         self.bytes_migrated = 0  # bytes sent to other ranks by all migrations so far
+        self.wall = {"halo_refresh": 0.0, "halo_plan": 0.0, "migrate": 0.0, "splitters": 0.0}
 
     # ------------------------------------------------------------------ decomposition
     def curve(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -58,6 +60,7 @@ class Domain:
 
     def splitters(self, keys: np.ndarray, cost: np.ndarray) -> np.ndarray:
         """size-1 keys cutting the curve into equal-cost ranges (keys sorted, cost aligned)."""
+        t0 = time.perf_counter()
         comm, size = self.comm, self.comm.size
         cum = np.concatenate([[0.0], np.cumsum(cost, dtype=np.float64)])
         total = comm.allreduce_sum(float(cum[-1]))
@@ -72,10 +75,12 @@ class Domain:
             hi = np.where(move, hi, mid)
             if np.all(lo >= hi):
                 break
+        self.wall["splitters"] += time.perf_counter() - t0
         return hi
 
     def migrate(self, columns: dict[str, np.ndarray], dest: np.ndarray) -> dict[str, np.ndarray]:
         """Send every column's entries to their destination ranks; 1-D or (k, n) arrays."""
+        t0 = time.perf_counter()
         size = self.comm.size
         order = np.argsort(dest, kind="stable")
         counts = np.bincount(dest, minlength=size).astype(np.int64)
@@ -85,6 +90,7 @@ class Domain:
             got = self.comm.alltoallv(a2[:, order], counts)
             self.bytes_migrated += int(a2.itemsize * a2.shape[0] * (dest.size - counts[self.comm.rank]))
             out[name] = got[0] if a.ndim == 1 else np.asfortranarray(got)
+        self.wall["migrate"] += time.perf_counter() - t0
         return out
 
     # ------------------------------------------------------------------ halo
@@ -105,6 +111,7 @@ class Domain:
         return [np.asarray(s, dtype=float) * self.box for s in itertools.product(*ranges)]
 
     def make_plan(self, pos: np.ndarray, reach: float) -> HaloPlan:
+        t0 = time.perf_counter()
         comm, me, nd = self.comm, self.comm.rank, self.ndim
         boxes = self._boxes(pos)
         counts = comm.allgather_counts(boxes.shape[1])
@@ -147,14 +154,18 @@ class Domain:
         send_counts = np.array([sum(x.size for x in p) for p in idx_parts], dtype=np.int64)
         recv = comm.alltoallv(np.zeros((1, send_idx.size)), send_counts)
         self.plan = HaloPlan(send_idx.astype(np.intp), send_shift, send_counts, int(recv.shape[1]))
+        self.wall["halo_plan"] += time.perf_counter() - t0
         return self.plan
 
     def exchange(self, columns: list[np.ndarray], shift_first: bool = False) -> np.ndarray:
         """Send the planned particles' values of the stacked columns (k, nloc) -> (k, nrecv).
         With shift_first, the first ndim rows are positions and get the periodic shift."""
+        t0 = time.perf_counter()
         plan = self.plan
         a = np.vstack([c[None, :] if c.ndim == 1 else c for c in columns])[:, plan.send_idx]
         if shift_first:
             a[: self.ndim] += plan.send_shift
         plan.bytes_per_refresh = int(a.itemsize * a.shape[0] * (a.shape[1] - plan.send_counts[self.comm.rank]))
-        return self.comm.alltoallv(a, plan.send_counts)
+        out = self.comm.alltoallv(a, plan.send_counts)
+        self.wall["halo_refresh"] += time.perf_counter() - t0
+        return out
