@@ -102,21 +102,20 @@ class Simulation:
 
     # ---------------------------------------------------------------- set-up
     def _setup_particles(self) -> None:
-        """Initial conditions; each rank keeps a contiguous share of the particle IDs (the first
-        rebuild then decomposes along the curve)."""
-        s = self.problem.initial_conditions(self.scene)
-        sm = self.scene["smoothing"]
-        n = s.pos.shape[1]
-        h0 = sm["h"] if sm["mode"] == "fixed" else self._h_guess(s.vol)
-        h = np.full(n, float(h0)) if np.isscalar(h0) else np.asarray(h0, dtype=float)
-        ids = np.arange(1, n + 1, dtype=np.uint64)
+        """Initial conditions: each rank generates only its contiguous share of the particle
+        IDs (the first rebuild then decomposes along the curve)."""
+        n = int(self.problem.count(self.scene))
         r, size = self.comm.rank, self.comm.size
-        sl = slice(r * n // size, (r + 1) * n // size)
-        self.p = Particles.from_arrays(s.pos[:, sl], s.vel[:, sl], (s.rho * s.vol)[sl], s.rho[sl], s.u[sl], h[sl],
-                                       ids[sl])
+        start, stop = r * n // size, (r + 1) * n // size
+        s = self.problem.initial_conditions(self.scene, start, stop)
+        sm = self.scene["smoothing"]
+        h0 = sm["h"] if sm["mode"] == "fixed" else self._h_guess(s.vol)
+        h = np.full(stop - start, float(h0)) if np.isscalar(h0) else np.asarray(h0, dtype=float)
+        ids = np.arange(start + 1, stop + 1, dtype=np.uint64)
+        self.p = Particles.from_arrays(s.pos, s.vel, s.rho * s.vol, s.rho, s.u, h, ids)
         self.p.halo = self.domain
         self.ntotal = n
-        self.volume0 = float(np.sum(s.vol))
+        self.volume0 = float(self.comm.allreduce_sum(float(np.sum(s.vol))))
 
     def _h_guess(self, vol: np.ndarray) -> np.ndarray:
         d = self.p.ndim if hasattr(self, "p") else int(self.scene["domain"]["dim"])

@@ -3,9 +3,12 @@
 Each module provides (fixed hooks, after Athena++'s pgen):
   PARAMS: dict[str, scene.Key]                 the keys of the scene's [problem] section
   DESCRIPTION: str                             one line
-  initial_conditions(scene) -> Setup           particle positions, volumes and fields
+  count(scene) -> int                          the number of particles
+  initial_conditions(scene, start, stop)       positions, volumes and fields of particles
+      -> Setup                                 [start, stop) (each rank builds only its share)
   reference(scene, x, t) -> dict[str, array]   the exact / reference answer at positions x
-  errors(scene, state, t) -> dict[str, float]  error figures against the reference
+  errors(scene, state, t, red) -> dict         error figures against the reference; state
+                                               holds this rank's particles, red reduces
   plot(scene, records, path) -> None           the paper's figure, redrawn
 """
 

@@ -61,7 +61,8 @@ class ProblemModule(Protocol):
     PARAMS: dict
     DESCRIPTION: str
 
-    def initial_conditions(self, scene: Scene) -> Setup: ...
+    def count(self, scene: Scene) -> int: ...
+    def initial_conditions(self, scene: Scene, start: int, stop: int) -> Setup: ...
     def reference(self, scene: Scene, x: np.ndarray, t: float) -> dict: ...
     def errors(self, scene: Scene, state: State, t: float, red: Reducer) -> dict: ...
     def plot(self, scene: Scene, records: list[State], path) -> None: ...
@@ -72,14 +73,18 @@ def box_of(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(d["origin"], dtype=float), np.asarray(d["box"], dtype=float)
 
 
-def default_positions(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Positions from the scene's [particles] section and equal volumes box/N."""
+def lattice_count(scene: Scene) -> int:
+    """Number of particles of the scene's [particles] arrangement."""
+    return int(np.prod([int(v) for v in scene["particles"]["n"]]))
+
+
+def default_positions(scene: Scene, start: int = 0, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Positions [start, stop) from the scene's [particles] section and equal volumes box/N."""
     origin, box = box_of(scene)
     part = scene["particles"]
     n = tuple(int(v) for v in part["n"])
-    pos = arrange(part["arrangement"], n, origin, box, part["jitter"], part["seed"])
-    npart = pos.shape[1]
-    return pos, np.full(npart, float(np.prod(box)) / npart)
+    pos = arrange(part["arrangement"], n, origin, box, part["jitter"], part["seed"], start, stop)
+    return pos, np.full(pos.shape[1], float(np.prod(box)) / lattice_count(scene))
 
 
 def redundant_scatter(x: np.ndarray, v: np.ndarray, nbins: int, lo: float, length: float,

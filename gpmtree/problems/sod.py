@@ -21,7 +21,8 @@ import numpy as np
 
 from gpmtree.analysis.riemann import exact_riemann
 from gpmtree.ics import arrange
-from gpmtree.problems.base import Reducer, Setup, State, box_of, default_positions, redundant_scatter
+from gpmtree.problems.base import (Reducer, Setup, State, box_of, default_positions, lattice_count,
+                                   redundant_scatter)
 from gpmtree.scene import Key, Scene
 
 DESCRIPTION = "Sod shock tube against the exact Riemann solution"
@@ -54,35 +55,52 @@ def _check_box(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return origin, box
 
 
-def _sph_positions(scene: Scene):
+def _sph_lattices(scene: Scene):
     """Equal-mass lattices: the right half coarser by (rho_L/rho_R)^(1/d) per axis."""
     origin, box = _check_box(scene)
     (rl, _, _), (rr, _, _) = _states(scene)
-    part = scene["particles"]
-    n = [int(v) for v in part["n"]]
-    d = len(n)
-    ratio = (rl / rr) ** (1.0 / d)
+    n = [int(v) for v in scene["particles"]["n"]]
+    ratio = (rl / rr) ** (1.0 / len(n))
     lbox, rbox = box.copy(), box.copy()
     lbox[0], rbox[0] = -origin[0], origin[0] + box[0]
     nl = [max(1, int(round(n[0] * lbox[0] / box[0]))), *n[1:]]
     nr = [max(1, int(round(v / ratio))) for v in nl]
     nr[0] = max(1, int(round(nr[0] * rbox[0] / lbox[0])))
-    left = arrange(part["arrangement"], tuple(nl), origin, lbox, part["jitter"], part["seed"])
     o2 = origin.copy()
     o2[0] = 0.0
-    right = arrange(part["arrangement"], tuple(nr), o2, rbox, part["jitter"], part["seed"] + 1)
-    pos = np.asfortranarray(np.hstack([left, right]))
-    vol = np.concatenate([np.full(left.shape[1], np.prod(lbox) / left.shape[1]),
-                          np.full(right.shape[1], np.prod(rbox) / right.shape[1])])
-    return pos, vol
+    return (tuple(nl), origin, lbox), (tuple(nr), o2, rbox)
 
 
-def initial_conditions(scene: Scene) -> Setup:
+def count(scene: Scene) -> int:
+    if scene["scheme"]["name"] != "sph":
+        return lattice_count(scene)
+    (nl, _, _), (nr, _, _) = _sph_lattices(scene)
+    return int(np.prod(nl) + np.prod(nr))
+
+
+def _sph_positions(scene: Scene, start: int, stop: int):
+    part = scene["particles"]
+    parts, vols = [], []
+    offset = 0
+    for k, (n, o, b) in enumerate(_sph_lattices(scene)):
+        total = int(np.prod(n))
+        a, z = max(start - offset, 0), min(stop - offset, total)
+        if z > a:
+            parts.append(arrange(part["arrangement"], n, o, b, part["jitter"], part["seed"] + k, a, z))
+            vols.append(np.full(z - a, np.prod(b) / total))
+        offset += total
+    ndim = len(part["n"])
+    pos = np.asfortranarray(np.hstack(parts)) if parts else np.zeros((ndim, 0), order="F")
+    return pos, (np.concatenate(vols) if vols else np.zeros(0))
+
+
+def initial_conditions(scene: Scene, start: int = 0, stop: int | None = None) -> Setup:
     _check_box(scene)
+    stop = count(scene) if stop is None else stop
     if scene["scheme"]["name"] == "sph":
-        pos, vol = _sph_positions(scene)
+        pos, vol = _sph_positions(scene, start, stop)
     else:
-        pos, vol = default_positions(scene)
+        pos, vol = default_positions(scene, start, stop)
     (rl, _, pl), (rr, _, pr) = _states(scene)
     g = scene["physics"]["gamma"]
     left = pos[0] < 0.0

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpmtree.problems.base import Reducer, Setup, State, box_of, default_positions, redundant_scatter
+from gpmtree.problems.base import (Reducer, Setup, State, box_of, default_positions, lattice_count,
+                                   redundant_scatter)
 from gpmtree.scene import Key, Scene
 
 DESCRIPTION = "right-moving linear sound wave against the analytic solution"
@@ -37,8 +38,11 @@ def _params(scene: Scene):
     return q["amplitude"], q["cs"], q["rho0"], k, g
 
 
-def initial_conditions(scene: Scene) -> Setup:
-    pos, vol = default_positions(scene)
+count = lattice_count
+
+
+def initial_conditions(scene: Scene, start: int = 0, stop: int | None = None) -> Setup:
+    pos, vol = default_positions(scene, start, stop)
     ref = reference(scene, pos, 0.0)
     vel = np.zeros_like(pos)
     vel[0] = ref["vx"]

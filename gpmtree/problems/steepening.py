@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from gpmtree.analysis.simplewave import shock_time, simple_wave
-from gpmtree.problems.base import Reducer, Setup, State, box_of, default_positions, redundant_scatter
+from gpmtree.problems.base import (Reducer, Setup, State, box_of, default_positions, lattice_count,
+                                   redundant_scatter)
 from gpmtree.scene import Key, Scene
 
 DESCRIPTION = "nonlinear sound wave steepening against the method of characteristics"
@@ -34,8 +35,11 @@ def _args(scene: Scene):
     return q["amplitude"], scene["physics"]["gamma"], q["rho0"], q["cs"], float(box[0])
 
 
-def initial_conditions(scene: Scene) -> Setup:
-    pos, vol = default_positions(scene)
+count = lattice_count
+
+
+def initial_conditions(scene: Scene, start: int = 0, stop: int | None = None) -> Setup:
+    pos, vol = default_positions(scene, start, stop)
     ref = reference(scene, pos, 0.0)
     vel = np.zeros_like(pos, order="F")
     vel[0] = ref["vx"]
