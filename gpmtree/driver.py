@@ -35,6 +35,7 @@ from gpmtree.problems.base import Reducer, State
 from gpmtree.scene import Scene
 from gpmtree.schemes import Physics, make_scheme
 from gpmtree.timestep import cfl_timestep
+from gpmtree.tree import SearchBuffers
 from gpmtree.units import UNITS
 
 
@@ -91,6 +92,8 @@ class Simulation:
         self.snapshots: list[str] = []
         self.nl: NeighbourList | None = None
         self.domain = Domain(self.comm, self.origin, self.box, self.periodic)
+        self.tree = None
+        self.search_buffers = SearchBuffers()  # storage reused by every list build
         self.reducer = Reducer(self.comm)
         self._setup_particles()
         self.rebuild(initial=True)
@@ -181,8 +184,8 @@ class Simulation:
         self._decompose(initial)
         changed = self._adapt_smoothing(initial)
         self._make_ghosts()
-        tree, self.nl = build_neighbour_list(p, self.scheme.list_mode, self.skin)
-        self.tree = tree
+        self.tree, self.nl = build_neighbour_list(p, self.scheme.list_mode, self.skin, self.search_buffers,
+                                                  self.tree)
         self.counters.rebuilds += 1
         self.counters.wall["rebuild"] += _time.perf_counter() - t0
         if changed and not initial:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpmtree.particles import Particles
-from gpmtree.tree import Tree, build_tree, kth_distances, neighbours
+from gpmtree.tree import SearchBuffers, Tree, build_tree, kth_distances, neighbours
 
 
 @dataclass
@@ -40,10 +40,13 @@ class NeighbourList:
         return bool(np.all(p.h[:n] + 2.0 * (dmax + margin) <= self.radius))
 
 
-def build_neighbour_list(p: Particles, mode: str, skin: float) -> tuple[Tree, NeighbourList]:
+def build_neighbour_list(p: Particles, mode: str, skin: float, buffers: SearchBuffers | None = None,
+                         reuse: Tree | None = None) -> tuple[Tree, NeighbourList]:
+    """Tree over all particles and the lists of the local ones.  buffers / reuse: storage of
+    the previous build to fill again (performance only: first-touch page faults)."""
     rad = np.ascontiguousarray(p.h * (1.0 + skin))
-    tree = build_tree(p.pos, rad)
-    off, idx = neighbours(tree, p.pos, rad, p.nloc, mode=mode)
+    tree = build_tree(p.pos, rad, reuse=reuse)
+    off, idx = neighbours(tree, p.pos, rad, p.nloc, mode=mode, buffers=buffers)
     return tree, NeighbourList(off, idx, mode, rad[: p.nloc].copy(), p.pos[:, : p.nloc].copy())
 
 
@@ -55,6 +58,7 @@ def smoothing_for_count(p: Particles, k: int) -> np.ndarray:
     symmetric shell (which would seed spurious cross-field dispersion).
     """
     tree = build_tree(p.pos, np.ascontiguousarray(p.h))
-    dk, dk1 = kth_distances(tree, p.pos, p.nloc, k, np.ascontiguousarray(p.h[: p.nloc]))
+    # h itself encloses about k neighbours: start a little wider so one pass suffices
+    dk, dk1 = kth_distances(tree, p.pos, p.nloc, k, np.ascontiguousarray(1.15 * p.h[: p.nloc]))
     tie = dk1 - dk <= 1e-9 * dk
     return np.where(tie, dk * (1.0 + 1e-6), 0.5 * (dk + dk1))

@@ -16,27 +16,38 @@ Conventions
       raises TypeError, a wrong shape or a non-Fortran-contiguous array raises ValueError.
     * Neighbour lists are CSR, 0-based: ``offsets`` int64 (nquery+1,), offsets[0] = 0;
       ``indices`` int32; row i (query i, storage order) is indices[offsets[i]:offsets[i+1]],
-      sorted by ascending j, self included.
-    * Tie rule (strict ``<``): with d2 = sum_d (x_j[d] - x_i[d])**2 accumulated over d in
-      order, in float64, j is a gather neighbour of i iff ``d2 < rad[i]*rad[i]`` and a
-      symmetric neighbour iff ``d2 < max(rad[i], rad[j])**2``.  A particle exactly at
-      distance rad is NOT a neighbour.  The tree's pruning is exact for this rule: the lists
-      equal a brute-force evaluation of the same expression bit for bit (compiled without
-      FMA contraction, the default non-native build).
+      sorted by ascending j.  Fortran consumers: do k = offsets(i)+1, offsets(i+1);
+      j = indices(k)+1.
+    * Tie rule (strict ``<``): with d2 = sum_d (x_j[d] - x_i[d])**2 accumulated over
+      d = 0..ndim-1 in that order, in float64, j is a gather neighbour of i iff
+      ``d2 < rad[i]*rad[i]`` and a symmetric neighbour iff ``d2 < max(rad[i], rad[j])**2``.
+      A particle exactly at distance rad is NOT a neighbour (on an exact lattice with
+      rad = spacing the nearest lattice neighbours are excluded); self is included when
+      rad[i] > 0.  The tree's pruning is exact for this rule: the lists equal a brute-force
+      evaluation of the same expression bit for bit.  (A ``-Dnative=true`` build may contract
+      the sum into FMAs, which can move a pair lying within an ulp of the radius.)
     * Tree arrays are the Fortran kernels' working storage and use Fortran 1-based indices
       (``perm``: tree position -> particle, node ids, node ranges; 0 in node_child/node_next
       means none).  ``Tree.order`` gives the 0-based permutation.
+    * ``neighbours`` and ``kth_distances`` read the tree's sorted copy of the positions;
+      ``pos`` must be the positions the tree was built from.  Radii may change after build.
 
-Complexity
-    build: O(n) Morton keys + O(n) radix sort + O(n) tree (depth bounded by the key bits);
-    neighbours: O(nquery (log n + m)) for m neighbours per row; kth_distances likewise with
-    m ~ k.  Memory: the tree is ~ (8 + 8 ndim + 4) n + (16 + 16 ndim + 8) nnodes bytes; a
-    search also holds a transient row buffer the size of ``indices``.
+Complexity and cost
+    build: O(n) Morton keys + O(n) radix sort + O(n) tree (depth bounded by the key bits).
+    neighbours: O(nquery (log n + m)) with m ~ 2 x the neighbours per row (the candidates
+    tested); kth_distances likewise with m ~ k, one pass when the guess holds > k others.
+    Measured (benchmarks/bench_tree.py, one core, 45 neighbours in 3-D, N = 1e4..1e6):
+    build ~0.05 us per particle, gather search ~0.45-0.6 us per particle with the local
+    particles in curve order (``curve_order``; ~0.5-1 us in random order), both O(N).  Reuse
+    a ``SearchBuffers`` (and ``build_tree(reuse=old_tree)``) across steps: fresh result
+    memory costs first-touch page faults, up to ~+75 % of the search at N = 1e6 on a VM.
+    Memory: the tree ~ (20 + 8 ndim) n + (24 + 16 ndim) nnodes bytes (nnodes ~ 0.15-0.35 n
+    at leafsize 16); a search uses the result and a row buffer of the lists' size.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -44,6 +55,7 @@ from gpmtree import _kernels
 
 __all__ = [
     "DEFAULT_LEAFSIZE",
+    "SearchBuffers",
     "Tree",
     "bounding_cube",
     "build_tree",
@@ -53,7 +65,9 @@ __all__ = [
     "neighbours",
 ]
 
-DEFAULT_LEAFSIZE = 8
+DEFAULT_LEAFSIZE = 16
+_NODE_ARRAYS = ("node_first", "node_count", "node_child", "node_next", "node_bmin", "node_bmax",
+                "node_rmax")
 _MODES = {"gather": 0, "symmetric": 1}
 
 
@@ -64,10 +78,11 @@ def _check(arr, dtype, name: str, shape: tuple[int, ...] | None = None) -> np.nd
         raise TypeError(f"{name} must be a numpy.ndarray, got {type(arr).__name__}")
     if arr.dtype != np.dtype(dtype):
         raise TypeError(f"{name} must have dtype {np.dtype(dtype)}, got {arr.dtype}")
-    if shape is not None:
-        if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
-            want = tuple("any" if s is None else s for s in shape)
-            raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if shape is not None and (
+            arr.ndim != len(shape)
+            or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True))):
+        want = tuple("any" if s is None else s for s in shape)
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     if not arr.flags.f_contiguous:
         raise ValueError(f"{name} must be Fortran-contiguous (np.asfortranarray), it is not")
     return arr
@@ -141,7 +156,8 @@ def _cube(pos, lo, width, ndim):
         if lo is not None or width is not None:
             raise ValueError("give both lo and width, or neither")
         return bounding_cube(pos)
-    lo = _check(np.asarray(lo, dtype=np.float64).reshape(-1).copy(order="F"), np.float64, "lo", (ndim,))
+    lo = np.asarray(lo, dtype=np.float64).reshape(-1).copy(order="F")
+    _check(lo, np.float64, "lo", (ndim,))
     width = float(width)
     if not width > 0.0:
         raise ValueError(f"width must be positive, got {width}")
@@ -166,16 +182,20 @@ def morton_keys(pos: np.ndarray, lo=None, width=None) -> tuple[np.ndarray, np.nd
 
 
 def curve_order(pos: np.ndarray, lo=None, width=None) -> np.ndarray:
-    """0-based permutation (intp) sorting pos along the Morton curve: ``pos[:, curve_order(pos)]``."""
+    """0-based permutation (intp) sorting pos along the Morton curve:
+    ``pos[:, curve_order(pos)]`` is in curve order."""
     return morton_keys(pos, lo, width)[1].astype(np.intp)
 
 
 def build_tree(pos: np.ndarray, rad: np.ndarray, leafsize: int = DEFAULT_LEAFSIZE,
-               lo=None, width=None) -> Tree:
+               lo=None, width=None, ncap: int | None = None, reuse: Tree | None = None) -> Tree:
     """Build the tree of all particles pos (ndim, n) with search radii rad (n,).
 
-    leafsize: most particles in a leaf (coincident particles may exceed it).  The node arrays
-    start at a capacity estimate and are grown (x2) and the build retried if they overflow.
+    leafsize: most particles in a leaf (coincident particles may exceed it).  (lo, width): the
+    Morton cube (default: the bounding cube).  ncap: initial node capacity (default: an
+    estimate); if the nodes overflow it the arrays are doubled and the build repeated.
+    reuse: a previous Tree whose arrays are overwritten when their sizes fit (the driver's
+    steady state: no fresh memory per step); it must not be used afterwards.
     """
     ndim, n = _check_pos(pos)
     _check(rad, np.float64, "rad", (n,))
@@ -183,30 +203,41 @@ def build_tree(pos: np.ndarray, rad: np.ndarray, leafsize: int = DEFAULT_LEAFSIZ
     if leafsize < 1:
         raise ValueError(f"leafsize must be >= 1, got {leafsize}")
     lo, width = _cube(pos, lo, width, ndim)
-    keys = np.empty(n, dtype=np.int64)
-    perm = np.empty(n, dtype=np.int32)
-    spos = np.empty((n, ndim), dtype=np.float64, order="F")
-    srad = np.empty(n, dtype=np.float64)
-    # uniform data need ~ 0.3 n/leafsize nodes (leafsize 8); clustered data somewhat more
-    ncap = max(64, (3 * n) // (2 * leafsize) + 64)
+    old = reuse if reuse is not None and (reuse.ndim, reuse.n) == (ndim, n) else None
+    if old is not None:
+        keys, perm, spos, srad = old.keys, old.perm, old.spos, old.srad
+    else:
+        keys = np.empty(n, dtype=np.int64)
+        perm = np.empty(n, dtype=np.int32)
+        spos = np.empty((n, ndim), dtype=np.float64, order="F")
+        srad = np.empty(n, dtype=np.float64)
+    # measured: 0.13-0.37 n nodes for leafsize 8-16 (uniform and clustered), <= 2n - 1 always
+    if ncap is None:
+        ncap = int(n * min(2.0, 0.3 + 3.0 / leafsize)) + 64
+    ncap = max(int(ncap), 1)
     while True:
-        nodes = dict(
-            node_first=np.empty(ncap, dtype=np.int32),
-            node_count=np.empty(ncap, dtype=np.int32),
-            node_child=np.empty(ncap, dtype=np.int32),
-            node_next=np.empty(ncap, dtype=np.int32),
-            node_bmin=np.empty((ndim, ncap), dtype=np.float64, order="F"),
-            node_bmax=np.empty((ndim, ncap), dtype=np.float64, order="F"),
-            node_rmax=np.empty(ncap, dtype=np.float64),
-        )
+        if old is not None and old.ncap >= ncap:
+            nodes = {name: getattr(old, name) for name in _NODE_ARRAYS}
+            ncap = old.ncap
+        else:
+            nodes = {
+                "node_first": np.empty(ncap, dtype=np.int32),
+                "node_count": np.empty(ncap, dtype=np.int32),
+                "node_child": np.empty(ncap, dtype=np.int32),
+                "node_next": np.empty(ncap, dtype=np.int32),
+                "node_bmin": np.empty((ndim, ncap), dtype=np.float64, order="F"),
+                "node_bmax": np.empty((ndim, ncap), dtype=np.float64, order="F"),
+                "node_rmax": np.empty(ncap, dtype=np.float64),
+            }
         nnodes, ierr = _kernels.tree_build_api(
             pos=pos, rad=rad, lo=lo, width=width, leafsize=leafsize, keys=keys, perm=perm,
             spos=spos, srad=srad, ndim=ndim, n=n, ncap=ncap, **nodes)
         if ierr == 0:
             break
-        if ierr != 1:
-            raise RuntimeError(f"tree_build_api failed, ierr={ierr}")
-        ncap *= 2
+        if ierr != 1 or ncap >= 2 * n - 1:     # 2n - 1 nodes always suffice
+            raise RuntimeError(f"tree_build_api failed, ierr={ierr}, ncap={ncap}")
+        ncap = min(2 * ncap, 2 * n - 1)
+        old = None
     return Tree(ndim=ndim, n=n, leafsize=leafsize, nnodes=int(nnodes), lo=lo, width=width,
                 keys=keys, perm=perm, spos=spos, srad=srad, **nodes)
 
@@ -214,7 +245,8 @@ def build_tree(pos: np.ndarray, rad: np.ndarray, leafsize: int = DEFAULT_LEAFSIZ
 def _check_tree_pos(tree: Tree, pos) -> None:
     ndim, n = _check_pos(pos)
     if (ndim, n) != (tree.ndim, tree.n):
-        raise ValueError(f"pos has shape {pos.shape}, the tree was built for ({tree.ndim}, {tree.n})")
+        raise ValueError(f"pos has shape {pos.shape}, "
+                         f"the tree was built for ({tree.ndim}, {tree.n})")
 
 
 def _nquery(tree: Tree, nquery) -> int:
@@ -225,42 +257,81 @@ def _nquery(tree: Tree, nquery) -> int:
 
 
 def _node_args(tree: Tree) -> dict:
-    return dict(perm=tree.perm, spos=tree.spos, node_first=tree.node_first,
-                node_count=tree.node_count, node_child=tree.node_child,
-                node_next=tree.node_next, node_bmin=tree.node_bmin, node_bmax=tree.node_bmax,
-                ndim=tree.ndim, n=tree.n, ncap=tree.ncap)
+    return {"perm": tree.perm, "spos": tree.spos, "node_first": tree.node_first,
+            "node_count": tree.node_count, "node_child": tree.node_child,
+            "node_next": tree.node_next, "node_bmin": tree.node_bmin,
+            "node_bmax": tree.node_bmax, "ndim": tree.ndim, "n": tree.n, "ncap": tree.ncap}
+
+
+@dataclass
+class SearchBuffers:
+    """Reusable storage for ``neighbours``: the result buffer ``indices`` and the row buffer
+    ``work`` (int32).  Pass the same object every step so that the lists do not need fresh
+    memory (page faults) on each call; the arrays grow when needed, never shrink.  The
+    indices a call returns are a view of ``indices``, valid until the next call with it."""
+
+    indices: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int32))
+    work: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int32))
+
+    def reserve(self, nindices: int, nwork: int) -> None:
+        if self.indices.shape[0] < nindices:
+            self.indices = np.empty(nindices, dtype=np.int32)
+        if self.work.shape[0] < nwork:
+            self.work = np.empty(nwork, dtype=np.int32)
 
 
 def neighbours(tree: Tree, pos: np.ndarray, rad: np.ndarray, nquery: int,
-               mode: str = "gather", capacity: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+               mode: str = "gather", capacity: int | None = None,
+               buffers: SearchBuffers | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Neighbour lists (CSR, 0-based) of particles 0..nquery-1 among all tree particles.
 
     pos: the (ndim, n) positions the tree was built from (checked; the kernel reads the
-    tree's sorted copy).  rad (n,): the radii of this search (may differ from those at build;
-    the tree is not modified).  mode "gather": d2 < rad_i**2; "symmetric": d2 <
-    max(rad_i, rad_j)**2 (strict, self included).  capacity: initial length of the indices
-    buffer (default 64 per query); if too short the kernel reports the size needed and is
-    called once more.  Returns (offsets int64 (nquery+1,), indices int32 (offsets[-1],)), the
-    latter a contiguous view of the buffer, each row ascending.
+    tree's sorted copy).  rad (n,) >= 0: the radii of this search (may differ from those at
+    build; the tree is not modified).  mode "gather": d2 < rad_i**2; "symmetric": d2 <
+    max(rad_i, rad_j)**2 (strict; self included when rad_i > 0).  capacity: expected total
+    length of the lists (default: the size of ``buffers`` if given and used before, else
+    an estimate from counting the first ~1 % of the queries); if the buffers are too short
+    the kernel reports the sizes needed and is called once more.  buffers: reusable storage
+    (see SearchBuffers; default: fresh arrays).  Returns (offsets int64 (nquery+1,), indices int32
+    (offsets[-1],)), indices a contiguous view of the buffer, each row ascending.
     """
     _check_tree_pos(tree, pos)
     _check(rad, np.float64, "rad", (tree.n,))
     nquery = _nquery(tree, nquery)
     if mode not in _MODES:
         raise ValueError(f"mode must be one of {sorted(_MODES)}, got {mode!r}")
-    cap = 64 * nquery + 64 if capacity is None else max(int(capacity), 1)
-    offsets = np.zeros(nquery + 1, dtype=np.int64)
+    buf = SearchBuffers() if buffers is None else buffers
     args = _node_args(tree)
-    for _ in range(2):
-        indices = np.empty(cap, dtype=np.int32)
-        nneeded, ierr = _kernels.tree_neighbours_api(
+
+    def call(nq, indices, work, offsets):
+        nneeded, nwork_needed, ierr = _kernels.tree_neighbours_api(
             nnodes=tree.nnodes, mode=_MODES[mode], rad=rad, offsets=offsets, indices=indices,
-            nquery=nquery, nidx=cap, **args)
-        if ierr == 0:
-            return offsets, indices[: offsets[-1]]
-        if ierr != 1:
+            nidx=indices.shape[0], work=work, nwork=work.shape[0], nquery=nq, **args)
+        if ierr == 2:
+            raise ValueError("neighbours: bad arguments (negative or NaN radius?)")
+        if ierr not in (0, 1):
             raise RuntimeError(f"tree_neighbours_api failed, ierr={ierr}")
-        cap = int(nneeded)
+        return int(nneeded), int(nwork_needed), ierr
+
+    if capacity is not None:
+        cap = max(int(capacity), 1)
+    elif buf.indices.shape[0] > 0:
+        cap = buf.indices.shape[0]                   # what the last call needed
+    else:
+        # probe: count the lists of the first ~1 % of the queries (nothing is stored: the
+        # kernel reports the size needed), scale up with a margin; buffer pages that are
+        # never written cost no memory, and a short guess costs one more call
+        nprobe = min(nquery, 1000 + nquery // 100)
+        one = np.empty(1, dtype=np.int32)
+        nprobe_nnz, _, _ = call(nprobe, one, one.copy(), np.zeros(nprobe + 1, dtype=np.int64))
+        cap = int(1.25 * nprobe_nnz * nquery / max(nprobe, 1)) + 64
+    buf.reserve(cap, cap + tree.n + 1)           # a row may overshoot by its candidates
+    offsets = np.zeros(nquery + 1, dtype=np.int64)
+    for _ in range(2):
+        nneeded, nwork_needed, ierr = call(nquery, buf.indices, buf.work, offsets)
+        if ierr == 0:
+            return offsets, buf.indices[: offsets[-1]]
+        buf.reserve(nneeded, nwork_needed)
     raise RuntimeError("tree_neighbours_api overflowed twice")  # pragma: no cover
 
 
@@ -269,10 +340,12 @@ def kth_distances(tree: Tree, pos: np.ndarray, nquery: int, k: int,
     """Distances (dk, dk1) of particles 0..nquery-1 to their k-th and (k+1)-th nearest OTHER
     particle (self excluded; a distinct particle at the same position counts, at distance 0).
 
-    rguess (nquery,) float64: first search radius per particle (e.g. the previous step's
-    h_i); entries <= 0, or rguess None, use a mean-density estimate.  A too-small guess
-    costs retries (radius x 2**(1/ndim) or more), a too-large one costs candidates.  The
-    driver sets h_i = (dk + dk1)/2 so that exactly k others lie strictly inside h_i.
+    rguess (nquery,) float64: first search radius per particle; entries <= 0, or rguess None,
+    use a mean-density estimate.  A query with fewer than k+1 others strictly inside is
+    retried with the radius grown by max(2**(1/ndim), ((k+1)/found)**(1/ndim)); a too-large
+    guess costs candidates.  About 1.15 x the previous step's h_i usually needs one pass
+    (h_i itself holds exactly k others, so it would always need a second).  The driver sets
+    h_i = (dk + dk1)/2 so that exactly k others lie strictly inside h_i (if dk < dk1).
     """
     _check_tree_pos(tree, pos)
     nquery = _nquery(tree, nquery)

@@ -49,11 +49,13 @@ subroutine tree_build_api(ndim, n, ncap, pos, rad, lo, width, leafsize, keys, pe
                   node_rmax, nnodes, ierr)
 end subroutine tree_build_api
 
-!> Neighbour lists of queries 1..nquery, mode 0 gather / 1 symmetric, rows ascending.
-!> ierr = 1: indices too short, nneeded entries needed; 2: bad arguments.
+!> Neighbour lists of queries 1..nquery, mode 0 gather / 1 symmetric, rows ascending; work is
+!> the row buffer.  ierr = 1: indices or work too short (nneeded, nwork_needed entries are
+!> needed); 2: bad arguments.
 subroutine tree_neighbours_api(ndim, n, ncap, nnodes, nquery, mode, rad, perm, spos, &
                                node_first, node_count, node_child, node_next, node_bmin, &
-                               node_bmax, nidx, offsets, indices, nneeded, ierr)
+                               node_bmax, nidx, offsets, indices, nwork, work, nneeded, &
+                               nwork_needed, ierr)
   use gpm_kinds, only: dp, i4, i8
   use gpm_tree, only: tree_neighbours
   implicit none
@@ -63,14 +65,14 @@ subroutine tree_neighbours_api(ndim, n, ncap, nnodes, nquery, mode, rad, perm, s
   real(dp), intent(in) :: spos(n, ndim)
   integer(i4), intent(in) :: node_first(ncap), node_count(ncap), node_child(ncap), node_next(ncap)
   real(dp), intent(in) :: node_bmin(ndim, ncap), node_bmax(ndim, ncap)
-  integer(i8), intent(in) :: nidx
+  integer(i8), intent(in) :: nidx, nwork
   integer(i8), intent(inout) :: offsets(nquery + 1)
-  integer(i4), intent(inout) :: indices(nidx)
-  integer(i8), intent(out) :: nneeded
+  integer(i4), intent(inout) :: indices(nidx), work(nwork)
+  integer(i8), intent(out) :: nneeded, nwork_needed
   integer(i4), intent(out) :: ierr
   call tree_neighbours(ndim, n, ncap, nnodes, nquery, mode, rad, perm, spos, node_first, &
                        node_count, node_child, node_next, node_bmin, node_bmax, nidx, offsets, &
-                       indices, nneeded, ierr)
+                       indices, nwork, work, nneeded, nwork_needed, ierr)
 end subroutine tree_neighbours_api
 
 !> Distances to the k-th and (k+1)-th nearest other particle of queries 1..nquery.
