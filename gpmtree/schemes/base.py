@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -19,14 +20,15 @@ class Physics:
 
 
 @dataclass
-class Scheme:
+class Scheme(ABC):
     order: int = 1
     name: ClassVar[str] = ""
     list_mode: ClassVar[str] = "gather"
     evolves_density: ClassVar[bool] = True
 
-    def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:  # pragma: no cover
-        raise NotImplementedError("abstract")
+    @abstractmethod
+    def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
+        """Right-hand sides of the local particles (ghosts refreshed, prepare() called)."""
 
     def prepare(self, p: Particles, nl: NeighbourList, phys: Physics) -> None:
         """Bring derived fields up to date (EOS; SPH: summed density) before rates()."""
