@@ -367,12 +367,12 @@ class Simulation:
         }
 
     def finish(self, metrics: dict) -> list[str]:
-        """Write metrics.json and the problem's plot (rank 0).  The plot gathers the particles
-        of the output records to rank 0 (plots are for runs small enough to look at)."""
+        """Write metrics.json and the problem's plot (rank 0).  The plot gathers the output
+        records' particles, subsampled to at most PLOT_MAX_PARTICLES."""
         if self.outdir is None:
             return []
         plots = self.scene["output"]["plots"]
-        records = [gather_state(self.comm, r) for r in self.records] if plots else []
+        records = [gather_state(self.comm, r, PLOT_MAX_PARTICLES) for r in self.records] if plots else []
         if not self.comm.is_root:
             return []
         self.outdir.mkdir(parents=True, exist_ok=True)
@@ -388,8 +388,20 @@ class Simulation:
         return written
 
 
-def gather_state(comm: Comm, s: State) -> State:
-    """All ranks' particles of one record on every rank, sorted by ID (for plots only)."""
+#: plots never gather more particles than this (a strided subsample of every rank beyond it)
+PLOT_MAX_PARTICLES = 1_000_000
+
+
+def gather_state(comm: Comm, s: State, max_total: int | None = None) -> State:
+    """All ranks' particles of one record on every rank, sorted by ID (for plots and tests);
+    with max_total, every rank contributes every k-th particle so that at most about
+    max_total arrive."""
+    if max_total is not None:
+        total = int(comm.allreduce_sum(float(s.ids.size)))
+        k = max(1, -(-total // max_total))
+        if k > 1:
+            sl = slice(None, None, k)
+            s = State(s.t, s.pos[:, sl], s.vel[:, sl], s.rho[sl], s.u[sl], s.pres[sl], s.mass[sl], s.h[sl], s.ids[sl])
     if comm.size == 1:
         order = np.argsort(s.ids, kind="stable")
     else:
