@@ -1,4 +1,5 @@
 """Speed-up of 2 ranks over 1 on 3-D runs (issue "MPI"): a benchmark, not a test.
+(`gpmtree bench --only mpi` runs the same measurement at 1e5 and 1e6 as part of the suite.)
 
     python benchmarks/mpi_speedup.py [--sizes 1e5,1e6] [--steps 32] [--out reports/mpi_speedup.json]
 

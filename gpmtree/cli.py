@@ -98,6 +98,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     return comm.abort_on_error(_go)
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from gpmtree.bench import run_bench
+
+    run_bench(Path(args.out), quick=args.quick, only=args.only)
+    print(f"wrote {Path(args.out) / 'bench.json'} and bench.csv")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="gpmtree", description="Gradient Particle MHD on a Barnes-Hut tree")
     ap.add_argument("--version", action="version", version=f"gpmtree {__version__}")
@@ -110,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     r.set_defaults(func=cmd_run)
+    b = sub.add_parser("bench", help="run the benchmark suite",
+                       description="Kernel, step, tree, share, DGEMM and MPI benchmarks (issue 'Speed against accuracy').")
+    b.add_argument("--out", default="reports/bench", help="output folder (default: reports/bench)")
+    b.add_argument("--quick", action="store_true", help="small sizes, few repeats (smoke run)")
+    b.add_argument("--only", default="kernels,tree,shares,dgemm,mpi", help="comma-separated parts to run")
+    b.set_defaults(func=cmd_bench)
     ls = sub.add_parser("list", help="list the scenes in runs/", description="List scene files and their descriptions.")
     ls.set_defaults(func=cmd_list)
     return ap

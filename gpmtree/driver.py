@@ -47,7 +47,8 @@ class Counters:
     h_resets: int = 0
     fit_fallbacks: int = 0
     fit_failures: int = 0
-    wall: dict = field(default_factory=lambda: {"rebuild": 0.0, "rates": 0.0, "step": 0.0, "output": 0.0})
+    wall: dict = field(default_factory=lambda: {"rebuild": 0.0, "rates": 0.0, "step": 0.0, "output": 0.0,
+                                                "halo_refresh": 0.0, "prepare": 0.0, "kernel": 0.0})
 
 
 RATE_FIELDS = ("acc", "drho", "du", "snn", "vrel", "nneigh")
@@ -218,8 +219,14 @@ class Simulation:
         t0 = _time.perf_counter()
         p = self.p
         p.refresh_ghosts()
+        t1 = _time.perf_counter()
         self.scheme.prepare(p, self.nl, self.phys)
+        t2 = _time.perf_counter()
         r = self.scheme.rates(p, self.nl, self.phys)
+        w = self.counters.wall
+        w["halo_refresh"] += t1 - t0
+        w["prepare"] += t2 - t1          # EOS (and SPH's density kernel)
+        w["kernel"] += _time.perf_counter() - t2
         self.counters.evaluations += 1
         self.counters.fit_fallbacks += r.nfall
         self.counters.fit_failures += r.nfail
