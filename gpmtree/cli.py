@@ -106,6 +106,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_charts(args: argparse.Namespace) -> int:
+    from gpmtree.analysis.charts import make_charts
+
+    res = make_charts(Path(args.out), quick=args.quick)
+    for name, who in res.items():
+        print(f"{name}: fastest to the common error level: {who}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="gpmtree", description="Gradient Particle MHD on a Barnes-Hut tree")
     ap.add_argument("--version", action="version", version=f"gpmtree {__version__}")
@@ -124,6 +133,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="small sizes, few repeats (smoke run)")
     b.add_argument("--only", default="kernels,tree,shares,dgemm,mpi", help="comma-separated parts to run")
     b.set_defaults(func=cmd_bench)
+    c = sub.add_parser("charts", help="work-precision charts",
+                       description="Error against wall time and particle count over resolution ladders.")
+    c.add_argument("--out", default="reports/charts", help="output folder (default: reports/charts)")
+    c.add_argument("--quick", action="store_true", help="two rungs per ladder (smoke run)")
+    c.set_defaults(func=cmd_charts)
     ls = sub.add_parser("list", help="list the scenes in runs/", description="List scene files and their descriptions.")
     ls.set_defaults(func=cmd_list)
     return ap

@@ -4,7 +4,8 @@ py.install_sources([
     'kernels.py', 'log.py', 'neighbours.py', 'particles.py', 'scene.py', 'timestep.py', 'tree.py',
     'units.py',
   ], subdir: 'gpmtree')
-py.install_sources(['analysis/__init__.py', 'analysis/riemann.py', 'analysis/simplewave.py'],
+py.install_sources(['analysis/__init__.py', 'analysis/charts.py', 'analysis/riemann.py',
+    'analysis/simplewave.py'],
   subdir: 'gpmtree/analysis')
 py.install_sources(['io/__init__.py', 'io/snapshot.py'], subdir: 'gpmtree/io')
 py.install_sources(['parallel/__init__.py', 'parallel/comm.py', 'parallel/domain.py'], subdir: 'gpmtree/parallel')

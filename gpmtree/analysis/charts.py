@@ -1,0 +1,139 @@
+"""Work-precision charts (issue "Speed against accuracy"): error against wall time and against
+particle count over a ladder of resolutions, for GPM order 1, GPM order 2 and reference SPH,
+and for Euler against kick-drift-kick.
+
+    gpmtree charts [--out reports/charts] [--quick]
+
+* linear sound wave (runs/hydro/soundwave_2d.toml, one period, pseudo-random lattice with
+  jitter 0.25 so the fit order matters, h = 3.13 spacings): L1 error of v_x in units of the
+  amplitude against the analytic wave;
+* Sod tube (runs/hydro/sod_2d.toml, t = 0.2, h = 3 spacings): mean L1 density error per
+  particle against the exact Riemann solution.
+Each chart names the method that reaches a common error level (the second smallest of the
+methods' best errors) soonest, by log-log interpolation of wall time against error.  Writes PNG and CSV per problem.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+METHODS = [  # label, scheme, order, integrator, cfl
+    ("GPM order 1, kdk", "gpm", 1, "kdk", 0.1),
+    ("GPM order 2, kdk", "gpm", 2, "kdk", 0.1),
+    ("SPH, kdk", "sph", 1, "kdk", 0.1),
+    ("GPM order 2, Euler", "gpm", 2, "euler", 0.0125),
+]
+
+
+def _runs() -> Path:
+    here = Path.cwd() / "runs"
+    return here if (here / "hydro").is_dir() else Path(__file__).resolve().parent.parent / "runs"
+
+
+def wave_ladder(quick: bool) -> list[dict]:
+    from gpmtree.driver import run_scene
+
+    rows = []
+    for nx in ([16, 32] if quick else [16, 32, 64, 128]):
+        for label, scheme, order, integ, cfl in METHODS:
+            if integ == "euler" and nx > (32 if quick else 64):
+                continue   # Euler's tiny steps: the ladder's top rung would dominate the run time
+            ov = [f"particles.n=[{nx},{max(nx // 8, 2)}]", "particles.arrangement=pseudorandom",
+                  f"smoothing.h={3.126 / nx}", f"scheme.name={scheme}", f"scheme.order={order}",
+                  f"time.integrator={integ}", f"time.cfl={cfl}", "time.t_end=1.0", "output.times=[]",
+                  "output.plots=false", "smoothing.skin=0.2"]
+            _, m = run_scene(_runs() / "hydro/soundwave_2d.toml", ov)
+            rows.append({"problem": "soundwave", "method": label, "particles": m["particles"],
+                         "wall_s": m["wall_time_s"], "error": m["errors"]["v_L1"], "steps": m["steps"]})
+            print(f"  wave nx={nx:4d} {label:20s} L1 {rows[-1]['error']:.3e}  {m['wall_time_s']:.2f} s", flush=True)
+    return rows
+
+
+def sod_ladder(quick: bool) -> list[dict]:
+    from gpmtree.driver import run_scene
+
+    rows = []
+    for nx in ([100, 200] if quick else [200, 400, 800]):
+        for label, scheme, order, integ, cfl in METHODS:
+            if integ == "euler":
+                continue   # Euler needs CFL ~0.01 on shocks: out of the chart's budget
+            spacing = 2.0 / nx
+            ov = [f"particles.n=[{nx},{max(nx // 40, 4)}]", f"domain.box=[2.0,{max(nx // 40, 4) * spacing}]",
+                  f"smoothing.h={3.0 * spacing}", f"scheme.name={scheme}", f"scheme.order={order}",
+                  f"time.integrator={integ}", f"time.cfl={cfl}", "output.times=[]", "output.plots=false"]
+            try:
+                _, m = run_scene(_runs() / "hydro/sod_2d.toml", ov)
+            except FloatingPointError as e:
+                print(f"  sod nx={nx} {label}: failed ({e})", flush=True)
+                continue
+            rows.append({"problem": "sod", "method": label, "particles": m["particles"], "wall_s": m["wall_time_s"],
+                         "error": m["errors"]["rho_L1"], "steps": m["steps"]})
+            print(f"  sod  nx={nx:4d} {label:20s} L1 {rows[-1]['error']:.3e}  {m['wall_time_s']:.2f} s", flush=True)
+    return rows
+
+
+def fastest(rows: list[dict]) -> tuple[float, str | None]:
+    """Common error level (the second smallest of the methods' best errors, so that at least
+    two methods reach it) and the method reaching it in the least wall time (log-log
+    interpolation of wall time against error along each method's ladder)."""
+    by: dict[str, list[dict]] = {}
+    for r in rows:
+        by.setdefault(r["method"], []).append(r)
+    bests = sorted(min(r["error"] for r in rs) for rs in by.values())
+    target = bests[1] if len(bests) > 1 else bests[0]
+    best, who = np.inf, None
+    for name, rs in by.items():
+        rs = sorted(rs, key=lambda r: r["wall_s"])
+        e = np.log([r["error"] for r in rs])
+        t = np.log([r["wall_s"] for r in rs])
+        if len(rs) < 2 or np.log(target) < e.min() - 1e-12:
+            continue
+        order = np.argsort(e)
+        tt = float(np.exp(np.interp(np.log(target), e[order], t[order])))
+        if tt < best:
+            best, who = tt, name
+    return target, who
+
+
+def chart(rows: list[dict], title: str, ylabel: str, path: Path) -> str | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    target, who = fastest(rows)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for name in dict.fromkeys(r["method"] for r in rows):
+        rs = sorted((r for r in rows if r["method"] == name), key=lambda r: r["particles"])
+        axes[0].loglog([r["wall_s"] for r in rs], [r["error"] for r in rs], "o-", label=name)
+        axes[1].loglog([r["particles"] for r in rs], [r["error"] for r in rs], "o-", label=name)
+    for ax in axes:
+        ax.axhline(target, color="grey", lw=0.8, ls=":")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_xlabel("wall time [s] (one core)")
+    axes[1].set_xlabel("particles")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{title}: fastest to error {target:.2e} is {who}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return who
+
+
+def make_charts(out: Path, quick: bool = False) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    result = {}
+    for name, ladder, title, ylabel in (
+            ("soundwave", wave_ladder, "Linear sound wave (2-D, pseudo-random, t = 1)", "L1(v_x) / amplitude"),
+            ("sod", sod_ladder, "Sod tube (2-D, t = 0.2)", "mean L1(rho) per particle")):
+        rows = ladder(quick)
+        with (out / f"{name}.csv").open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        result[name] = chart(rows, title, ylabel, out / f"{name}.png")
+    return result
