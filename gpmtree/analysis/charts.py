@@ -7,8 +7,8 @@ and for Euler against kick-drift-kick.
 * linear sound wave (runs/hydro/soundwave_2d.toml, one period, pseudo-random lattice with
   jitter 0.25 so the fit order matters, h = 3.13 spacings): L1 error of v_x in units of the
   amplitude against the analytic wave;
-* Sod tube (runs/hydro/sod_2d.toml, t = 0.2, h = 3 spacings): mean L1 density error per
-  particle against the exact Riemann solution.
+* Sod tube (runs/hydro/sod_2d.toml, t = 0.2, GPM h = 3 spacings, SPH 28 neighbours): mean
+  L1 density error per particle against the exact Riemann solution.
 Each chart names the method that reaches a common error level (the second smallest of the
 methods' best errors) soonest, by log-log interpolation of wall time against error.  Writes PNG and CSV per problem.
 """
@@ -61,8 +61,12 @@ def sod_ladder(quick: bool) -> list[dict]:
             if integ == "euler":
                 continue   # Euler needs CFL ~0.01 on shocks: out of the chart's budget
             spacing = 2.0 / nx
+            # SPH's equal-mass particles are (rho_L/rho_R)^(1/2) sparser on the right: it needs
+            # a variable h (28 neighbours = h of 3 spacings in 2-D); GPM's lattice is uniform
+            smooth = (["smoothing.mode=neighbours", "smoothing.neighbours=28"] if scheme == "sph"
+                      else [f"smoothing.h={3.0 * spacing}"])
             ov = [f"particles.n=[{nx},{max(nx // 40, 4)}]", f"domain.box=[2.0,{max(nx // 40, 4) * spacing}]",
-                  f"smoothing.h={3.0 * spacing}", f"scheme.name={scheme}", f"scheme.order={order}",
+                  *smooth, f"scheme.name={scheme}", f"scheme.order={order}",
                   f"time.integrator={integ}", f"time.cfl={cfl}", "output.times=[]", "output.plots=false"]
             try:
                 _, m = run_scene(_runs() / "hydro/sod_2d.toml", ov)
