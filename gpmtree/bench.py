@@ -165,7 +165,7 @@ def mpi_rows(quick: bool) -> list[dict]:
     env = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMP_NUM_THREADS="1")
     rows = []
-    for lat in ([48, 12, 12],) if quick else ([92, 23, 23], [252, 63, 63]):
+    for lat in ([48, 12, 12],) if quick else ([116, 29, 29], [252, 63, 63]):   # 9.8e4 and 1.0e6
         res = {}
         with tempfile.TemporaryDirectory() as tmp:
             for np_ in (1, 2):

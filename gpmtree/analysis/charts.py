@@ -58,8 +58,8 @@ def sod_ladder(quick: bool) -> list[dict]:
     rows = []
     for nx in ([100, 200] if quick else [200, 400, 800]):
         for label, scheme, order, integ, cfl in METHODS:
-            if integ == "euler":
-                continue   # Euler needs CFL ~0.01 on shocks: out of the chart's budget
+            if integ == "euler" and nx > (100 if quick else 400):
+                continue   # Euler's CFL of 0.0125: the top rung would dominate the run time
             spacing = 2.0 / nx
             # SPH's equal-mass particles are (rho_L/rho_R)^(1/2) sparser on the right: it needs
             # a variable h (28 neighbours = h of 3 spacings in 2-D); GPM's lattice is uniform
