@@ -4,8 +4,9 @@ Order of work in a run (all per-particle work is in the Fortran kernels):
   set-up      problem initial conditions -> Particles; optional smoothing of initial
               discontinuities (sec. 5); smoothing lengths (fixed, or for a target count)
   rebuild     every ``time.rebuild_every`` steps (16, sec. 3.4) or when the neighbour list's
-              skin is used up: wrap into the box, sort along the space-filling curve, reset
-              out-of-tolerance smoothing lengths, make the periodic ghosts, build tree and lists
+              skin is used up: wrap into the box, cut the space-filling curve into equal-cost
+              ranges and migrate (MPI), sort along the curve, reset out-of-tolerance smoothing
+              lengths, make the ghost halo (other ranks, periodic images), build tree and lists
   step        refresh ghosts -> scheme rates -> integrator -> CFL time step
   output      snapshots at ``output.times``, then metrics.json and the problem's plot
 All state lives in ``Simulation`` (no hidden counters), so a run is deterministic.

@@ -1,8 +1,8 @@
 """Particle storage: structure of arrays, owned in one place.
 
 Layout: the first ``nloc`` entries of every array are this rank's particles, followed by
-``ntot - nloc`` ghost copies (periodic images now; particles of other ranks with the MPI
-decomposition).  Vectors are (ndim, n), Fortran-ordered (column i = particle i), so they pass
+``ntot - nloc`` ghost copies (periodic images and particles of other ranks, filled by the halo
+of gpmtree.parallel.domain).  Vectors are (ndim, n), Fortran-ordered (column i = particle i), so they pass
 to the kernels without copies.  A 2-D run stores two components; fields of physics a scene
 does not model (the magnetic field without MHD) are not allocated.
 
