@@ -64,7 +64,7 @@ contains
     integer, intent(in) :: ndim, order, nn, ld
     real(dp), intent(in) :: u(ld, ndim)
     real(dp), intent(inout) :: phi(ld, *)
-    integer :: a, d, e, f
+    integer :: a, d, e
 
     phi(1:nn, 1) = 1.0_dp
     do d = 1, ndim
@@ -98,7 +98,6 @@ contains
       a = a + 1
       phi(1:nn, a) = u(1:nn, 1)*u(1:nn, 2)*u(1:nn, 3)
     end if
-    f = a   ! f == nbasis(ndim, order)
   end subroutine fill_basis
 
   !> Weighted least-squares fit of nf fields df(1:nn, :) at one particle.  Returns the

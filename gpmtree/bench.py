@@ -156,21 +156,31 @@ def dgemm_rate() -> float:
     return float(out.stdout.strip())
 
 
-def mpi_rows(quick: bool) -> list[dict]:
-    """Step-loop wall time of the fig. 5 scene on 1 and 2 ranks (mpirun)."""
+def lattice_for(n: float) -> list[int]:
+    """Isotropic lattice of about n particles in the fig. 5 box 1 x 0.25 x 0.25."""
+    nx = max(4, int(round((16 * n) ** (1 / 3))))
+    nx -= nx % 4
+    return [nx, nx // 4, nx // 4]
+
+
+def mpi_rows(quick: bool, lattices: list[list[int]] | None = None, steps: int = 32) -> list[dict]:
+    """Step-loop wall time (set-up excluded) of the fig. 5 scene on 1 and 2 ranks (mpirun), with
+    the halo bytes per evaluation, bytes migrated per rebuild and the load imbalance."""
     import shutil
 
     if shutil.which("mpirun") is None:
         return []
+    if lattices is None:
+        lattices = [lattice_for(5e4)] if quick else [lattice_for(1e5), lattice_for(1e6)]
     env = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMP_NUM_THREADS="1")
     rows = []
-    for lat in ([48, 12, 12],) if quick else ([116, 29, 29], [252, 63, 63]):   # 9.8e4 and 1.0e6
+    for lat in lattices:
         res = {}
         with tempfile.TemporaryDirectory() as tmp:
             for np_ in (1, 2):
                 out = Path(tmp) / f"n{np_}"
-                sets = [f"particles.n=[{lat[0]},{lat[1]},{lat[2]}]", "time.max_steps=32", "time.t_end=1.0",
+                sets = [f"particles.n=[{lat[0]},{lat[1]},{lat[2]}]", f"time.max_steps={steps}", "time.t_end=1.0",
                         "output.times=[]", "output.plots=false", "time.integrator=kdk", "time.cfl=0.1"]
                 cmd = ["mpirun", "-n", str(np_), "--oversubscribe", "--bind-to", "core", sys.executable, "-m",
                        "gpmtree", "run", str(_runs_dir() / "hydro/fig5_gpm.toml"), "--quiet", "--out", str(out),
@@ -179,11 +189,14 @@ def mpi_rows(quick: bool) -> list[dict]:
                 res[np_] = json.loads((out / "metrics.json").read_text())
         m1, m2 = res[1], res[2]
         counts = m2["local_particles_per_rank"]
-        rows.append({"particles": m1["particles"], "wall_1_s": m1["wall_time_s"], "wall_2_s": m2["wall_time_s"],
-                     "speedup": m1["wall_time_s"] / m2["wall_time_s"],
+        rows.append({"particles": m1["particles"], "steps": m1["steps"], "wall_1_s": m1["wall_time_s"],
+                     "wall_2_s": m2["wall_time_s"], "speedup": m1["wall_time_s"] / m2["wall_time_s"],
+                     "updates_per_s_1": m1["particle_updates_per_s"], "updates_per_s_2": m2["particle_updates_per_s"],
                      "halo_bytes_per_evaluation": m2["halo_bytes_per_refresh"],
                      "migrated_bytes_per_rebuild": m2["migrated_bytes"] / max(m2["rebuilds"], 1),
-                     "imbalance": max(counts) / (sum(counts) / len(counts))})
+                     "ghosts_1": m1["ghosts"], "ghosts_2": m2["ghosts"],
+                     "imbalance": max(counts) / (sum(counts) / len(counts)),
+                     "breakdown_1": m1["wall_breakdown_s"], "breakdown_2": m2["wall_breakdown_s"]})
         print(f"  -n 2 vs -n 1 at {m1['particles']}: speed-up {rows[-1]['speedup']:.2f}", flush=True)
     return rows
 
