@@ -67,9 +67,11 @@ def kernel_rows(quick: bool) -> list[dict]:
     rows = []
     sides = {2: 64 if quick else 128, 3: 20 if quick else 32}
     for dim in (2, 3):
-        for scheme, order in (("gpm", 1), ("gpm", 2), ("sph", 1)):
+        for scheme, order, form in (("gpm", 1, "gradient"), ("gpm", 2, "gradient"), ("gpm", 1, "conservative"),
+                                    ("sph", 1, "")):
             for k in (16, 32, 45, 64):
-                sim = Simulation(_scene(dim, scheme, order, k, sides[dim]))
+                extra = [f"scheme.form={form}"] if scheme == "gpm" else []
+                sim = Simulation(_scene(dim, scheme, order, k, sides[dim], extra))
                 n = sim.p.nloc
                 reps = 3 if quick else 5
                 t_eval = []
@@ -89,13 +91,15 @@ def kernel_rows(quick: bool) -> list[dict]:
                         sim.step(sim.timestep())
                     t_step.append((time.perf_counter() - t0) / 16)
                 nn = float(np.mean(sim.rates.nneigh)) if sim.rates.nneigh is not None else float(k)
-                row = {"dim": dim, "scheme": scheme if scheme == "sph" else f"gpm{order}", "neighbours": k,
+                # the conservative form's kernel excludes its operators (prepare); its evaluation includes them
+                label = scheme if scheme == "sph" else f"gpm{order}" + ("c" if form == "conservative" else "")
+                row = {"dim": dim, "scheme": label, "neighbours": k,
                        "measured_neighbours": nn, "particles": n,
                        "evaluation_updates_per_s": n / float(np.median(t_eval)),
                        "kernel_updates_per_s": n / float(np.median(t_kern)),
                        "step_updates_per_s": n / float(np.median(t_step)),
                        "evaluation_s": _median(t_eval), "kernel_s": _median(t_kern), "step_s": _median(t_step)}
-                if scheme == "gpm":
+                if scheme == "gpm" and form == "gradient":
                     row["fit_gflops"] = fit_flops(dim, order, nn + 1) * n / float(np.median(t_kern)) / 1e9
                 rows.append(row)
                 print(f"  {dim}-D {row['scheme']:5s} k={k:2d}: step {row['step_updates_per_s']:.3g}/s, "

@@ -80,7 +80,7 @@ class Simulation:
         self.outdir = Path(outdir) if outdir is not None else None
         self.problem = get_problem(scene["meta"]["problem"])
         sc, ph, sm, tm = scene["scheme"], scene["physics"], scene["smoothing"], scene["time"]
-        self.scheme = make_scheme(sc["name"], sc["order"])
+        self.scheme = make_scheme(sc["name"], sc["order"], sc["form"])
         self.phys = Physics(ph["gamma"], ph["alpha"], ph["beta"], ph["epsilon"])
         self.integrator = INTEGRATORS[tm["integrator"]]()
         dom = scene["domain"]
@@ -244,13 +244,13 @@ class Simulation:
     def step(self, dt: float) -> None:
         tm = self.scene["time"]
         c = self.counters
-        # bound on any particle's displacement within the coming step, for every integrator:
-        # |dx| <= dt (|v| + dt |a| / 2)
+        # |dx| <= dt (|v| + dt |a| / 2), over all ranks: a symmetric list also holds pairs inside
+        # a ghost's sphere, and the decision to rebuild is collective
         n = self.p.nloc
-        vmax = float(np.sqrt(np.max(np.sum(self.p.vel[:, :n] ** 2, axis=0))))
-        amax = float(np.sqrt(np.max(np.sum(self.rates.acc**2, axis=0))))
-        margin = dt * (vmax + 0.5 * dt * amax)
-        if c.steps > 0 and (c.steps % tm["rebuild_every"] == 0 or not self.nl.valid(self.p, margin)):
+        vmax = float(np.sqrt(np.max(np.sum(self.p.vel[:, :n] ** 2, axis=0), initial=0.0)))
+        amax = float(np.sqrt(np.max(np.sum(self.rates.acc**2, axis=0), initial=0.0)))
+        margin = self.comm.allreduce_max(dt * (vmax + 0.5 * dt * amax))
+        if c.steps > 0 and (c.steps % tm["rebuild_every"] == 0 or not self._lists_valid(margin)):
             self.rebuild()
         t0 = _time.perf_counter()
         self.integrator.step(self, dt)
@@ -259,6 +259,14 @@ class Simulation:
         c.steps += 1
         if not np.all(np.isfinite(self.rates.acc)) or np.any(self.p.rho[: self.p.nloc] <= 0.0):
             raise FloatingPointError(f"the solution became non-finite or non-positive at t = {self.t:.6g}, step {c.steps}")
+
+    def _lists_valid(self, margin: float) -> bool:
+        """The neighbour lists stay exact on every rank (one reduction): each particle's sphere,
+        grown by twice the largest displacement anywhere plus the margin, fits its search radius."""
+        n = self.p.nloc
+        dmax = self.comm.allreduce_max(self.nl.max_displacement(self.p))
+        ok = bool(np.all(self.p.h[:n] + 2.0 * (dmax + margin) <= self.nl.radius))
+        return self.comm.allreduce_max(0.0 if ok else 1.0) == 0.0
 
     # ---------------------------------------------------------------- diagnostics and output
     def conserved(self) -> dict[str, float]:

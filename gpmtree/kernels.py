@@ -111,3 +111,30 @@ def sph_forces(pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta) 
     check("indices", indices, I32)
     acc, de, snn, vrel = _k.sph_forces_api(pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta)
     return HydroRates(acc, None, de, snn, vrel, None)
+
+
+def gpm_operators(order, pos, mass, h, offsets, indices,
+                  rcond_min: float = RCOND_MIN) -> tuple[np.ndarray, int, int]:
+    """GPM gradient operators B_i (nb, ndim, nloc) of the local particles, with the fall-back
+    and failure counts; see gpm_operators in fortran/gpm.f90."""
+    for n, a in (("pos", pos), ("mass", mass), ("h", h)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    nb = nbasis(pos.shape[0], order)
+    bop, nfall, nfail = _k.gpm_operators_api(order, pos, mass, h, offsets, indices, rcond_min, nb)
+    return bop, int(nfall), int(nfail)
+
+
+def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets, indices, alpha, beta,
+                           eps) -> HydroRates:
+    """GPM hydrodynamics in conservative (adjoint) form over a symmetric list; bop (nb, ndim,
+    ntot) from gpm_operators with the ghosts' columns refreshed."""
+    for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
+                 ("cs", cs), ("h", h), ("bop", bop)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    acc, drho, de, _divv, snn, vrel, nn = _k.gpm_hydro_conservative_api(
+        order, pos, vel, mass, rho, pres, cs, h, bop, offsets, indices, alpha, beta, eps)
+    return HydroRates(acc, drho, de, snn, vrel, nn)

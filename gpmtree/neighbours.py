@@ -33,11 +33,16 @@ class NeighbourList:
     def nnz(self) -> int:
         return int(self.indices.size)
 
-    def valid(self, p: Particles, margin: float = 0.0) -> bool:
+    def max_displacement(self, p: Particles) -> float:
+        """Largest displacement of a local particle since the build."""
         n = p.nloc
         d = p.pos[:, :n] - self.pos0
-        dmax = float(np.sqrt(np.max(np.sum(d * d, axis=0)))) if n else 0.0
-        return bool(np.all(p.h[:n] + 2.0 * (dmax + margin) <= self.radius))
+        return float(np.sqrt(np.max(np.sum(d * d, axis=0)))) if n else 0.0
+
+    def valid(self, p: Particles, margin: float = 0.0) -> bool:
+        """This rank's check (serial use; the driver reduces d_max and the verdict over ranks)."""
+        dmax = self.max_displacement(p)
+        return bool(np.all(p.h[: p.nloc] + 2.0 * (dmax + margin) <= self.radius))
 
 
 def build_neighbour_list(p: Particles, mode: str, skin: float, buffers: SearchBuffers | None = None,

@@ -201,6 +201,9 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
                     choices=("gpm", "sph")),
         "order": Key(int, 1, "order of the GPM gradient reconstruction (ignored by sph)",
                      lo=1, hi=3),
+        "form": Key(str, "gradient", "GPM equations: the paper's fitted-gradient force, or its "
+                    "conservative adjoint (momentum and energy conserved pair by pair)",
+                    choices=("gradient", "conservative")),
     },
     "smoothing": {
         "mode": Key(str, "fixed", "fixed kernel support h, or h adapted to a neighbour count",
@@ -608,14 +611,19 @@ def _problem_keys(name: str, problem_schema: ProblemSchema, where: str) -> Schem
 def _cross_checks(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
                   ctx: _Context) -> None:
     """Checks that involve more than one key (list lengths are checked with each list)."""
-    _check_scheme(data["scheme"], "order" in raw.get("scheme", {}), ctx)
+    _check_scheme(data["scheme"], raw.get("scheme", {}), ctx)
     _check_smoothing(data["smoothing"], ctx)
     _check_output_times(data["output"]["times"], data["time"]["t_end"], ctx)
 
 
-def _check_scheme(scheme: Mapping[str, Any], order_given: bool, ctx: _Context) -> None:
-    """An explicit ``scheme.order`` other than 1 is meaningless (ignored) for sph."""
-    if scheme["name"] == "sph" and order_given and scheme["order"] != 1:
+def _check_scheme(scheme: Mapping[str, Any], given: Mapping[str, Any], ctx: _Context) -> None:
+    """An explicit ``scheme.order`` other than 1, or ``scheme.form`` other than the default, is
+    meaningless for sph."""
+    if scheme["name"] == "sph" and "form" in given and scheme["form"] != "gradient":
+        raise SceneError(f"{ctx.where('scheme.form', 'scheme.name')}: scheme.form = "
+                         f"{scheme['form']!r} is only meaningful with scheme.name = 'gpm' "
+                         f"(leave it out for sph)")
+    if scheme["name"] == "sph" and "order" in given and scheme["order"] != 1:
         raise SceneError(f"{ctx.where('scheme.order', 'scheme.name')}: scheme.order = "
                          f"{scheme['order']} is only meaningful with scheme.name = 'gpm' "
                          f"(sph ignores it; leave it out or set it to 1)")

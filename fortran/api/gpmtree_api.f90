@@ -79,3 +79,38 @@ subroutine sph_forces_api(ndim, ntot, nloc, pos, vel, mass, rho, pres, cs, h, nn
   call sph_forces(ndim, ntot, nloc, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
                   alpha, beta, acc, de, snn, vrel)
 end subroutine sph_forces_api
+
+subroutine gpm_operators_api(ndim, ntot, nloc, order, pos, mass, h, nnz, offsets, indices, rcond_min, &
+                             nbo, bop, nfall, nfail)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_operators
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), rcond_min
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: bop(nbo, ndim, nloc)
+  integer, intent(out) :: nfall, nfail
+  call gpm_operators(ndim, ntot, nloc, order, pos, mass, h, nnz, offsets, indices, rcond_min, &
+                     nbo, bop, nfall, nfail)
+end subroutine gpm_operators_api
+
+subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nbo, bop, &
+                                      nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, &
+                                      vrel, nneigh)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_hydro_conservative
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+  real(dp), intent(in) :: bop(nbo, ndim, ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(in) :: alpha, beta, eps
+  real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+  integer(i4), intent(out) :: nneigh(nloc)
+  call gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nbo, bop, &
+                              nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
+end subroutine gpm_hydro_conservative_api

@@ -1,5 +1,6 @@
 """Work-precision charts (issue "Speed against accuracy"): error against wall time and against
-particle count over a ladder of resolutions, for GPM order 1, GPM order 2 and reference SPH,
+particle count over a ladder of resolutions, for GPM order 1, GPM order 2, GPM order 1 in
+conservative form and reference SPH,
 and for Euler against kick-drift-kick.
 
     gpmtree charts [--out reports/charts] [--quick]
@@ -20,12 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-METHODS = [  # label, scheme, order, integrator, cfl
-    ("GPM order 1, kdk", "gpm", 1, "kdk", 0.1),
-    ("GPM order 2, kdk", "gpm", 2, "kdk", 0.1),
-    ("SPH, kdk", "sph", 1, "kdk", 0.1),
-    ("GPM order 2, Euler", "gpm", 2, "euler", 0.0125),
+METHODS = [  # label, scheme, order, form (GPM), integrator, cfl
+    ("GPM order 1, kdk", "gpm", 1, "gradient", "kdk", 0.1),
+    ("GPM order 2, kdk", "gpm", 2, "gradient", "kdk", 0.1),
+    ("GPM cons. order 1, kdk", "gpm", 1, "conservative", "kdk", 0.1),
+    ("SPH, kdk", "sph", 1, "gradient", "kdk", 0.1),
+    ("GPM order 2, Euler", "gpm", 2, "gradient", "euler", 0.0125),
 ]
+
+
+def _scheme(scheme: str, order: int, form: str) -> list[str]:
+    return [f"scheme.name={scheme}"] + ([f"scheme.order={order}", f"scheme.form={form}"] if scheme == "gpm" else [])
 
 
 def _runs() -> Path:
@@ -38,11 +44,11 @@ def wave_ladder(quick: bool) -> list[dict]:
 
     rows = []
     for nx in ([16, 32] if quick else [16, 32, 64, 128]):
-        for label, scheme, order, integ, cfl in METHODS:
+        for label, scheme, order, form, integ, cfl in METHODS:
             if integ == "euler" and nx > (32 if quick else 64):
                 continue   # Euler's tiny steps: the ladder's top rung would dominate the run time
             ov = [f"particles.n=[{nx},{max(nx // 8, 2)}]", "particles.arrangement=pseudorandom",
-                  f"smoothing.h={3.126 / nx}", f"scheme.name={scheme}", f"scheme.order={order}",
+                  f"smoothing.h={3.126 / nx}", *_scheme(scheme, order, form),
                   f"time.integrator={integ}", f"time.cfl={cfl}", "time.t_end=1.0", "output.times=[]",
                   "output.plots=false", "smoothing.skin=0.2"]
             _, m = run_scene(_runs() / "hydro/soundwave_2d.toml", ov)
@@ -57,16 +63,19 @@ def sod_ladder(quick: bool) -> list[dict]:
 
     rows = []
     for nx in ([100, 200] if quick else [200, 400, 800]):
-        for label, scheme, order, integ, cfl in METHODS:
+        for label, scheme, order, form, integ, cfl in METHODS:
             if integ == "euler" and nx > (100 if quick else 400):
                 continue   # Euler's CFL of 0.0125: the top rung would dominate the run time
             spacing = 2.0 / nx
             # SPH's equal-mass particles are (rho_L/rho_R)^(1/2) sparser on the right: it needs
-            # a variable h (28 neighbours = h of 3 spacings in 2-D); GPM's lattice is uniform
+            # a variable h (28 neighbours = h of 3 spacings in 2-D); GPM's lattice is uniform.
+            # Conservative GPM runs as its scene does (sod_2d_conservative.toml): h adapted to
+            # 28 +- 10 % neighbours, so the expanded gas keeps its neighbours
             smooth = (["smoothing.mode=neighbours", "smoothing.neighbours=28"] if scheme == "sph"
-                      else [f"smoothing.h={3.0 * spacing}"])
+                      else ["smoothing.mode=neighbours", "smoothing.neighbours=28", "smoothing.tolerance=0.1"]
+                      if form == "conservative" else [f"smoothing.h={3.0 * spacing}"])
             ov = [f"particles.n=[{nx},{max(nx // 40, 4)}]", f"domain.box=[2.0,{max(nx // 40, 4) * spacing}]",
-                  *smooth, f"scheme.name={scheme}", f"scheme.order={order}",
+                  *smooth, *_scheme(scheme, order, form),
                   f"time.integrator={integ}", f"time.cfl={cfl}", "output.times=[]", "output.plots=false"]
             try:
                 _, m = run_scene(_runs() / "hydro/sod_2d.toml", ov)

@@ -9,14 +9,20 @@ parametrize over ``SCHEMES``, so a registered scheme is tested at once.
 from __future__ import annotations
 
 from gpmtree.schemes.base import Physics, Scheme
-from gpmtree.schemes.gpm import GPM
+from gpmtree.schemes.gpm import GPM, GPMConservative
 from gpmtree.schemes.sph import SPH
 
 SCHEMES: dict[str, type[Scheme]] = {"gpm": GPM, "sph": SPH}
 
 
-def make_scheme(name: str, order: int = 1) -> Scheme:
+#: GPM's forms (``scheme.form``): the paper's gradient form and the conservative (adjoint) one.
+GPM_FORMS: dict[str, type[Scheme]] = {"gradient": GPM, "conservative": GPMConservative}
+
+
+def make_scheme(name: str, order: int = 1, form: str = "gradient") -> Scheme:
+    if name == "gpm":
+        return GPM_FORMS[form](order=order)
     return SCHEMES[name](order=order)
 
 
-__all__ = ["SCHEMES", "Physics", "Scheme", "make_scheme"]
+__all__ = ["GPM_FORMS", "SCHEMES", "Physics", "Scheme", "make_scheme"]

@@ -1,8 +1,23 @@
-"""Gradient Particle Hydrodynamics (Maron & Howes 2003 sec. 2.2, 3.1-3.2); fortran/gpm.f90."""
+"""Gradient Particle Hydrodynamics (Maron & Howes 2003 sec. 2.2, 3.1-3.2); fortran/gpm.f90.
+
+Two forms of the same fits (``scheme.form``):
+
+* ``"gradient"`` (the paper's): dv/dt = -grad(P + q)/rho with the fitted gradient, density
+  and energy from the fitted divergence.  Exact gradients on disordered particles; momentum
+  and energy are conserved only to the accuracy of the fits.
+* ``"conservative"``: the same fitted divergence in the continuity and energy equations, and
+  the pressure force as its negative adjoint, pair by pair (gpm_hydro_conservative), so that
+  momentum and total energy are conserved to round-off.  It needs the gradient operators of
+  the neighbours too: prepare() computes them for the local particles and refreshes the
+  ghosts' copies (one more halo exchange per evaluation), and the list is the symmetric one.
+"""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import ClassVar
+
+import numpy as np
 
 from gpmtree import kernels
 from gpmtree.kernels import HydroRates
@@ -19,3 +34,25 @@ class GPM(Scheme):
     def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
         return kernels.gpm_hydro(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
                                  nl.offsets, nl.indices, phys.alpha, phys.beta, phys.epsilon)
+
+
+class GPMConservative(GPM):
+    list_mode: ClassVar[str] = "symmetric"
+
+    def prepare(self, p: Particles, nl: NeighbourList, phys: Physics) -> None:
+        p.eos(phys.gamma)
+        bloc, self._nfall, self._nfail = kernels.gpm_operators(self.order, p.pos, p.mass, p.h,
+                                                               nl.offsets, nl.indices)
+        nb, ndim, n = bloc.shape
+        bop = np.empty((nb, ndim, p.ntot), dtype=np.float64, order="F")
+        bop[:, :, :n] = bloc
+        if p.halo is not None:  # collective: every rank exchanges, ghosts or not
+            got = p.halo.exchange([bloc.reshape(nb * ndim, n, order="F")])
+            bop[:, :, n:] = got.reshape(nb, ndim, p.nghost, order="F")
+        self._bop = bop
+
+    def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
+        r = kernels.gpm_hydro_conservative(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
+                                           self._bop, nl.offsets, nl.indices, phys.alpha, phys.beta,
+                                           phys.epsilon)
+        return replace(r, nfall=self._nfall, nfail=self._nfail)

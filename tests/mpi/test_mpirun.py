@@ -30,6 +30,9 @@ CASES = {
     # 3-D random particles with variable h (45 neighbours), 100 fixed steps
     "random3d": ("hydro/fig6_gpm.toml", "time.integrator=kdk", "time.dt_fixed=1e-3", "time.t_end=0.1",
                  "output.times=[]"),
+    # conservative GPM (symmetric lists, operators exchanged with the ghosts), adaptive h
+    "sod_conservative": ("hydro/sod_2d_conservative.toml", "particles.n=[200,5]", "time.dt_fixed=2e-4",
+                         "time.t_end=0.1", "output.times=[]"),
     # reference SPH (summed density, symmetric lists) on random particles, variable h
     "sph": ("hydro/fig6_sph.toml", "particles.n=[12,12,12]", "time.integrator=kdk", "time.dt_fixed=1e-3",
             "time.t_end=0.05", "output.times=[]"),

@@ -321,6 +321,16 @@ def test_scheme_order_only_for_gpm():
     assert sph.get("scheme.order") == 1
 
 
+def test_scheme_form_only_for_gpm():
+    sph = edit(edit(FULL, 'name = "gpm"', 'name = "sph"'), "order = 2\n", "")
+    message = error_of(edit(sph, 'name = "sph"', 'name = "sph"\nform = "conservative"'))
+    assert message.startswith("runs/x.toml: scheme.form = 'conservative' is only meaningful with "
+                              "scheme.name = 'gpm'")
+    assert load_text(FULL, PATH, ["scheme.form=conservative"]).get("scheme.form") == "conservative"
+    bad = error_of(edit(FULL, 'name = "gpm"', 'name = "gpm"\nform = "adjoint"'))
+    assert bad.startswith("runs/x.toml: scheme.form = 'adjoint'") and "'conservative'" in bad
+
+
 # --------------------------------------------------------------------------------------------
 # Overrides
 # --------------------------------------------------------------------------------------------

@@ -1,0 +1,41 @@
+"""Sod shock tube with GPM in conservative form and adaptive h (runs/hydro/sod_2d_conservative.toml)
+at reduced resolution, against the exact Riemann solution."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import run_scene
+
+COARSE = ("particles.n=[200,5]", "output.times=[]", "output.plots=false")
+FINE = ("particles.n=[400,10]", "output.times=[]", "output.plots=false")
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return (run_scene("hydro/sod_2d_conservative.toml", *COARSE),
+            run_scene("hydro/sod_2d_conservative.toml", *FINE))
+
+
+def test_l1_errors_converge(runs):
+    (_, mc), (_, mf) = runs
+    ec, ef = mc["errors"], mf["errors"]
+    # with the jump conditions held by conservation, the errors fall at least as h^(1/2), the
+    # classical rate of a captured contact (measured ratios 1.63-1.83 per halving, h^0.7-0.9;
+    # the gradient form manages 1.30-1.39)
+    for key in ("rho_L1", "p_L1", "v_L1", "e_L1"):
+        assert ec[key] / ef[key] > 2**0.5, (key, ec[key], ef[key])
+    # absolute bound at the fine level: the full 2-D scene (twice finer) measures 4.2e-3, and
+    # the gradient form at this resolution 1.2e-2; twice the spacing gives at most twice the
+    # error (measured 6.1e-3)
+    assert ef["rho_L1"] < 2 * 4.2e-3
+
+
+def test_conservation_to_time_integration_error(runs):
+    (_, mc), (_, mf) = runs
+    for m in (mc, mf):
+        c = m["conservation"]
+        # the forces are antisymmetric pair by pair: the mirrored tubes' momenta cancel to round-off
+        assert abs(c["momentum_x_rel"]) < 1e-12
+        # and the heating is the adjoint of the work: total energy changes only by the kick-drift-
+        # kick time error (measured 1.1e-6 coarse, 2.8e-7 fine; the gradient form: 1.7e-3)
+        assert abs(c["energy_rel"]) < 1e-5
