@@ -194,3 +194,23 @@ def exact_riemann(x: np.ndarray, t: float, left: State, right: State, gamma: flo
     vel = np.where(mask, v_l, v_r).reshape(xa.shape)
     prs = np.where(mask, p_l, p_r).reshape(xa.shape)
     return {"rho": rho, "v": vel, "p": prs, "u": np.asarray(prs / ((gamma - 1.0) * rho))}
+
+
+def wave_speeds(left: State, right: State, gamma: float) -> dict[str, tuple[float, float]]:
+    """Speeds of the three waves as (slowest, fastest) intervals: ``left`` and ``right`` a
+    rarefaction fan (its head and tail) or a shock (S, S), ``contact`` (v*, v*) (Toro sec. 4.4-4.5)."""
+    gamma = _check_gamma(gamma)
+    p_star, v_star = star_state(left, right, gamma)
+    out = {"contact": (v_star, v_star)}
+    for name, (rho, v, p), sign in (("left", _check_state(left, "left"), -1.0),
+                                    ("right", _check_state(right, "right"), 1.0)):
+        c = _sound_speed(rho, p, gamma)
+        if p_star > p:    # shock, Toro eqs. 4.52 / 4.59
+            s_ = v + sign * c * np.sqrt((gamma + 1.0) / (2.0 * gamma) * p_star / p + (gamma - 1.0) / (2.0 * gamma))
+            out[name] = (float(s_), float(s_))
+        else:             # rarefaction: head v -+ c, tail v* -+ c*  (eqs. 4.55 / 4.62)
+            c_star = c * (p_star / p) ** ((gamma - 1.0) / (2.0 * gamma))
+            ends = (v + sign * c, v_star + sign * c_star)
+            out[name] = (float(min(ends)), float(max(ends)))
+    return out
+

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpmtree.analysis.riemann import exact_riemann
+from gpmtree.analysis.riemann import exact_riemann, wave_speeds
 from gpmtree.ics import arrange
 from gpmtree.problems.base import (Reducer, Setup, State, box_of, default_positions, lattice_count,
                                    redundant_scatter)
@@ -127,11 +127,31 @@ def errors(scene: Scene, state: State, t: float, red: Reducer | None = None) -> 
     cnt = max(sums[4], 1.0)
     out = {"rho_L1": float(sums[0] / cnt), "p_L1": float(sums[1] / cnt), "v_L1": float(sums[2] / cnt),
            "e_L1": float(sums[3] / cnt), "measured_particles": int(sums[4])}
+    if t > 0.0:
+        out.update(_l1_shares(scene, x[0], np.abs(state.rho[m] - ref["rho"]), state.h[m], t, cnt, red))
     if state.pos.shape[0] > 1:
         w = 2.0 * scene["problem"]["measure"]
         out["rho_scatter_redundant"] = redundant_scatter(x[0], state.rho[m], scene["problem"]["bins"], -0.5 * w, w,
                                                          red)
     return out
+
+
+def _l1_shares(scene: Scene, x: np.ndarray, err: np.ndarray, h: np.ndarray, t: float, cnt: float,
+               red: Reducer) -> dict[str, float]:
+    """Where L1(rho) comes from: its parts (summing to rho_L1) within 2 h_max of the left wave
+    (a fan from head to tail, or a shock), of the contact and of the right wave, and elsewhere."""
+    w = 2.0 * red.max(float(np.max(h, initial=0.0)))
+    left, right = _states(scene)
+    waves = wave_speeds(left, right, scene["physics"]["gamma"])
+    parts, rest = [], np.ones(x.shape, dtype=bool)
+    for name in ("left", "contact", "right"):
+        a, b = waves[name]
+        inside = (x > a * t - w) & (x < b * t + w) & rest
+        rest &= ~inside
+        parts.append(float(np.sum(err[inside])))
+    parts.append(float(np.sum(err[rest])))
+    sums = red.sum(np.array(parts))
+    return {f"rho_L1_{k}": float(v / cnt) for k, v in zip(("left_wave", "contact", "right_wave", "elsewhere"), sums)}
 
 
 def plot(scene: Scene, records: list[State], path) -> None:

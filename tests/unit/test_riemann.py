@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpmtree.analysis.riemann import exact_riemann, star_state
+from gpmtree.analysis.riemann import exact_riemann, star_state, wave_speeds
 
 GAMMA = 1.4
 SOD_L = (1.0, 0.0, 1.0)
@@ -53,6 +53,27 @@ def test_sod_plateaus_and_shock_position():
     rho = exact_riemann(x, t, SOD_L, SOD_R, GAMMA)["rho"]
     x_shock = x[np.argmax(rho < 0.5 * (0.26557 + 0.125))]
     assert x_shock == pytest.approx(1.75216 * t, abs=2e-6)
+
+
+@pytest.mark.parametrize(("left", "right"), [(SOD_L, SOD_R), (SOD_R, SOD_L), ((1.0, -2.0, 0.4), (1.0, 2.0, 0.4)),
+                                             ((5.99924, 19.5975, 460.894), (5.99242, -6.19633, 46.0950))])
+def test_wave_speeds_bound_the_sampled_waves(left, right):
+    # independent of the formulas: the sampled solution is uniform outside [a, b] of each
+    # wave and changes across it (Sod: head -1.18322, tail -0.07027, contact 0.92745, shock 1.75216)
+    w = wave_speeds(left, right, GAMMA)
+    if left == SOD_L and right == SOD_R:
+        np.testing.assert_allclose([*w["left"], w["contact"][0], w["right"][0]],
+                                   [-1.18322, -0.07027, 0.92745, 1.75216], atol=2e-5)
+    t, d = 1.0, 1e-7
+    speeds = [*w["left"], *w["contact"], *w["right"]]
+    sol = exact_riemann(np.array([s_ + e for s_ in speeds for e in (-d, d)]) * t, t, left, right, GAMMA)
+    rho = sol["rho"].reshape(-1, 2)
+    # every wave edge that bounds a uniform region: left of the left wave's start, between
+    # the waves, right of the right wave's end are constant states
+    lo = exact_riemann(np.array([speeds[0] - 0.1]), t, left, right, GAMMA)["rho"][0]
+    hi = exact_riemann(np.array([speeds[-1] + 0.1]), t, left, right, GAMMA)["rho"][0]
+    assert rho[0, 0] == pytest.approx(lo, rel=1e-9) and rho[-1, 1] == pytest.approx(hi, rel=1e-9)
+    assert abs(rho[2, 0] - rho[2, 1]) > 1e-6 or left[0] == right[0]   # the contact jumps (unless rho* equal)
 
 
 def test_sod_shifted_origin():
