@@ -263,9 +263,8 @@ class Simulation:
     def _lists_valid(self, margin: float) -> bool:
         """The neighbour lists stay exact on every rank (one reduction): each particle's sphere,
         grown by twice the largest displacement anywhere plus the margin, fits its search radius."""
-        n = self.p.nloc
         dmax = self.comm.allreduce_max(self.nl.max_displacement(self.p))
-        ok = bool(np.all(self.p.h[:n] + 2.0 * (dmax + margin) <= self.nl.radius))
+        ok = self.nl.valid(self.p, margin, dmax)
         return self.comm.allreduce_max(0.0 if ok else 1.0) == 0.0
 
     # ---------------------------------------------------------------- diagnostics and output

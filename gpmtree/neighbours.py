@@ -39,9 +39,10 @@ class NeighbourList:
         d = p.pos[:, :n] - self.pos0
         return float(np.sqrt(np.max(np.sum(d * d, axis=0)))) if n else 0.0
 
-    def valid(self, p: Particles, margin: float = 0.0) -> bool:
-        """This rank's check (serial use; the driver reduces d_max and the verdict over ranks)."""
-        dmax = self.max_displacement(p)
+    def valid(self, p: Particles, margin: float = 0.0, dmax: float | None = None) -> bool:
+        """This rank's check; dmax defaults to this rank's largest displacement (the driver
+        passes the one over all ranks and reduces the verdict)."""
+        dmax = self.max_displacement(p) if dmax is None else dmax
         return bool(np.all(p.h[: p.nloc] + 2.0 * (dmax + margin) <= self.radius))
 
 
