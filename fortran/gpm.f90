@@ -3,6 +3,9 @@
 !>
 !> Fit (sec. 2.2, eqs. 2-5): around particle i, with u = (x_j - x_i)/h_i and weights
 !> w_j = m_j W(r_ij, h_i) (eq. 11, the Gaussian truncated at h_i; its normalisation cancels),
+!> W = exp(-4 r^2/h^2) - wcut for r < h: wcut = 0 is the paper's weight, which jumps from e^-4 to
+!> 0 at r = h, so a neighbour crossing h (or a lattice shell sitting on it) changes the fit by a
+!> finite step; wcut = e^-4 makes W continuous there (scene key scheme.weight, gpmtree.kernels),
 !> minimise sum_j w_j (f_j - f_i - sum_a c_a phi_a(u_j))^2 over the hierarchical monomial basis
 !> phi = (1, u_x, u_y, u_z, [u_x^2, u_y^2, u_z^2, u_x u_y, u_x u_z, u_y u_z, [cubics]]).
 !> Fitting f_j - f_i instead of f_j only shifts the constant coefficient (eq. 2's A_0) and keeps
@@ -164,10 +167,11 @@ contains
     call spd_solve(nb, 20, m, dsc, nf, 20, coef)
   end subroutine fit_particle
 
-  !> Gather the neighbours j of particle i inside its own sphere r_ij < h_i.
-  pure subroutine gather(ndim, ntot, i, pos, mass, hi, k0, k1, indices, ld, nn, jl, u, w, r2l)
+  !> Gather the neighbours j of particle i inside its own sphere r_ij < h_i, with their weights
+  !> w_j = m_j (exp(-4 r_ij^2/h_i^2) - wcut) (see the module header).
+  pure subroutine gather(ndim, ntot, i, pos, mass, hi, wcut, k0, k1, indices, ld, nn, jl, u, w, r2l)
     integer, intent(in) :: ndim, ntot, i, ld
-    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), hi
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), hi, wcut
     integer(i8), intent(in) :: k0, k1
     integer(i4), intent(in) :: indices(*)
     integer, intent(out) :: nn
@@ -194,18 +198,18 @@ contains
       do d = 1, ndim
         u(nn, d) = dx(d)*invh
       end do
-      w(nn) = mass(j)*exp(-4.0_dp*r2/h2)
+      w(nn) = mass(j)*(exp(-4.0_dp*r2/h2) - wcut)
     end do
   end subroutine gather
 
   !> GPM fits of nf fields f(nf, ntot) at the nloc local particles: value (the fitted value at
   !> the particle), gradient and Laplacian (zero at first order).  Used for the first-order GPM
   !> average that smooths initial discontinuities (sec. 5), for tests, and later for b.
-  subroutine gpm_fit_fields(ndim, ntot, nloc, order, pos, mass, h, nf, f, nnz, offsets, indices, &
+  subroutine gpm_fit_fields(ndim, ntot, nloc, order, pos, mass, h, wcut, nf, f, nnz, offsets, indices, &
                             rcond_min, value, grad, lap, nfall, nfail)
     integer, intent(in) :: ndim, ntot, nloc, order, nf
     integer(i8), intent(in) :: nnz
-    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), f(nf, ntot), rcond_min
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, f(nf, ntot), rcond_min
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
     real(dp), intent(out) :: value(nf, nloc), grad(ndim, nf, nloc), lap(nf, nloc)
@@ -221,7 +225,7 @@ contains
     nfail = 0
     nb1 = ndim + 1
     do i = 1, nloc
-      call gather(ndim, ntot, i, pos, mass, h(i), offsets(i), offsets(i + 1), indices, ld, nn, jl, u, w, r2l)
+      call gather(ndim, ntot, i, pos, mass, h(i), wcut, offsets(i), offsets(i + 1), indices, ld, nn, jl, u, w, r2l)
       do q = 1, nf
         df(1:nn, q) = f(q, jl(1:nn)) - f(q, i)
       end do
@@ -245,11 +249,12 @@ contains
   !> Outputs: acc (dv/dt), drho (drho/dt), de (de/dt, e the specific internal energy), divv;
   !> for the time step: snn (distance to the nearest other particle), vrel (speed relative to
   !> it), nneigh (neighbours within h_i, self excluded); fit statistics nfall, nfail.
-  subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
+  subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nnz, offsets, indices, &
                        alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
     integer, intent(in) :: ndim, ntot, nloc, order
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+    real(dp), intent(in) :: wcut
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
     real(dp), intent(in) :: alpha, beta, eps, rcond_min
@@ -268,7 +273,7 @@ contains
     nfail = 0
     do i = 1, nloc
       hi = h(i)
-      call gather(ndim, ntot, i, pos, mass, hi, offsets(i), offsets(i + 1), indices, ld, nn, jl, u, w, r2l)
+      call gather(ndim, ntot, i, pos, mass, hi, wcut, offsets(i), offsets(i + 1), indices, ld, nn, jl, u, w, r2l)
       soft2 = 0.25_dp*(eps*hi)**2
       r2min = huge(1.0_dp)
       kmin = 0
@@ -325,11 +330,11 @@ contains
   !> with B_i(1:nb, d) = row 1+d of M_i^-1 (M_i the moment matrix, w_ij = m_j W(r_ij, h_i),
   !> u_ij = (x_j - x_i)/h_i).  bop(:, :, i) = B_i for the nloc local particles; columns above the
   !> order a fallback used are zero, and a failed fit gives B_i = 0.
-  subroutine gpm_operators(ndim, ntot, nloc, order, pos, mass, h, nnz, offsets, indices, rcond_min, &
+  subroutine gpm_operators(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, offsets, indices, rcond_min, &
                            nbo, bop, nfall, nfail)
     integer, intent(in) :: ndim, ntot, nloc, order, nbo
     integer(i8), intent(in) :: nnz
-    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), rcond_min
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, rcond_min
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
     real(dp), intent(out) :: bop(nbo, ndim, nloc)
@@ -344,7 +349,7 @@ contains
     nfall = 0
     nfail = 0
     do i = 1, nloc
-      call gather(ndim, ntot, i, pos, mass, h(i), offsets(i), offsets(i + 1), indices, ld, nn, jl, u, w, r2l)
+      call gather(ndim, ntot, i, pos, mass, h(i), wcut, offsets(i), offsets(i + 1), indices, ld, nn, jl, u, w, r2l)
       call factor_particle(ndim, order, nn, ld, u, w, rcond_min, phi, wphi, m, dsc, uo, rc)
       if (uo < order) nfall = nfall + 1
       bop(:, :, i) = 0.0_dp
@@ -394,12 +399,13 @@ contains
   !> symmetric neighbourhood G_jk = -(V_k/V_j)G_kj and the force is -V_k sum_j (P_k + P_j + q) G_kj,
   !> i.e. each pair's pressure raised by q as in the gradient form.  bop covers local particles
   !> and ghosts (ntot); the CSR list must be the symmetric one (r_kj < max(h_k, h_j) at least).
-  subroutine gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nbo, bop, &
+  subroutine gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
                                     nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, vrel, &
                                     nneigh)
     integer, intent(in) :: ndim, ntot, nloc, order, nbo
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+    real(dp), intent(in) :: wcut
     real(dp), intent(in) :: bop(nbo, ndim, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
@@ -436,7 +442,7 @@ contains
           vdotr = vdotr + dx(d)*dv(d)
         end do
         ck = 0.5_dp*(cs(k) + cs(j))
-        wk = exp(-4.0_dp*r2/(hk*hk))
+        wk = exp(-4.0_dp*r2/(hk*hk)) - wcut
         if (r2 < hk*hk) then                     ! j in k's fit: A_kj
           u(1, 1:ndim) = dx(1:ndim)/hk
           call pair_operator(ndim, order, nbo, bop(:, :, k), u, mass(j)*wk/hk, g)
@@ -459,7 +465,7 @@ contains
           vj = mass(j)/rho(j)
           u(1, 1:ndim) = -dx(1:ndim)/hj
           wj = wk
-          if (hj /= hk) wj = exp(-4.0_dp*r2/(hj*hj))
+          if (hj /= hk) wj = exp(-4.0_dp*r2/(hj*hj)) - wcut
           call pair_operator(ndim, order, nbo, bop(:, :, j), u, mass(k)*wj/hj, g)
           dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
           q = 0.0_dp

@@ -80,7 +80,7 @@ class Simulation:
         self.outdir = Path(outdir) if outdir is not None else None
         self.problem = get_problem(scene["meta"]["problem"])
         sc, ph, sm, tm = scene["scheme"], scene["physics"], scene["smoothing"], scene["time"]
-        self.scheme = make_scheme(sc["name"], sc["order"], sc["form"])
+        self.scheme = make_scheme(sc["name"], sc["order"], sc["form"], sc["weight"])
         self.phys = Physics(ph["gamma"], ph["alpha"], ph["beta"], ph["epsilon"])
         self.integrator = INTEGRATORS[tm["integrator"]]()
         dom = scene["domain"]
@@ -133,7 +133,8 @@ class Simulation:
         p, g, n = self.p, self.phys.gamma, self.p.nloc
         p.refresh_ghosts(("pos", "vel", "rho", "u", "mass", "h"))
         fields = np.asfortranarray(np.vstack([p.rho, (g - 1.0) * p.rho * p.u, p.vel]))
-        fit = kernels.gpm_fit(1, p.pos, p.mass, p.h, fields, self.nl.offsets, self.nl.indices)
+        fit = kernels.gpm_fit(1, p.pos, p.mass, p.h, fields, self.nl.offsets, self.nl.indices,
+                              weight=self.scene["scheme"]["weight"])
         new = fields[:, :n] + fsm * (fit.value - fields[:, :n])
         p.rho[:n] = new[0]
         p.u[:n] = new[1] / ((g - 1.0) * new[0])

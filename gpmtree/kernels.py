@@ -21,6 +21,20 @@ I64 = np.dtype(np.int64)
 #: falls back to first order (see fortran/gpm.f90).  1e-12 leaves 4 digits of 16 in the solve.
 RCOND_MIN = 1.0e-12
 
+#: GPM fit weights (``scheme.weight``), W = exp(-4 r^2/h^2) - cut for r < h, 0 beyond; the value
+#: is the cut.  "gaussian" is the paper's truncated Gaussian (eqs. 11-13), which steps from e^-4
+#: to 0 at r = h, so each neighbour crossing h changes a fit (and a force) by a finite amount;
+#: "gaussian_c0" subtracts e^-4 so that W and the fits are continuous in the positions.
+WEIGHTS: dict[str, float] = {"gaussian": 0.0, "gaussian_c0": float(np.exp(-4.0))}
+
+
+def weight_cut(weight: str) -> float:
+    """The cut of the named GPM weight (see WEIGHTS)."""
+    try:
+        return WEIGHTS[weight]
+    except KeyError:
+        raise ValueError(f"unknown GPM weight {weight!r}; known: {', '.join(WEIGHTS)}") from None
+
 
 def check(name: str, a: np.ndarray, dtype: np.dtype) -> np.ndarray:
     """Raise TypeError unless a is a Fortran-contiguous array of dtype (no copy at the call)."""
@@ -56,12 +70,14 @@ def gpm_fit(
     offsets: np.ndarray,
     indices: np.ndarray,
     rcond_min: float = RCOND_MIN,
+    weight: str = "gaussian",
 ) -> FitResult:
     """GPM least-squares fits of fields (nf, ntot) at the len(offsets)-1 local particles."""
     for n, a, t in (("pos", pos, F64), ("mass", mass, F64), ("h", h, F64), ("fields", fields, F64),
                     ("offsets", offsets, I64), ("indices", indices, I32)):
         check(n, a, t)
-    value, grad, lap, nfall, nfail = _k.gpm_fit_api(order, pos, mass, h, fields, offsets, indices, rcond_min)
+    value, grad, lap, nfall, nfail = _k.gpm_fit_api(order, pos, mass, h, weight_cut(weight), fields, offsets,
+                                                      indices, rcond_min)
     return FitResult(value, grad, lap, int(nfall), int(nfail))
 
 
@@ -80,7 +96,7 @@ class HydroRates:
 
 
 def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta, eps,
-              rcond_min: float = RCOND_MIN) -> HydroRates:
+              rcond_min: float = RCOND_MIN, weight: str = "gaussian") -> HydroRates:
     """GPM hydrodynamics (eqs. 6, 8, 9, 14-17 of Maron & Howes 2003); see fortran/gpm.f90."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
                  ("cs", cs), ("h", h)):
@@ -88,7 +104,8 @@ def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, 
     check("offsets", offsets, I64)
     check("indices", indices, I32)
     acc, drho, de, _divv, snn, vrel, nn, nfall, nfail = _k.gpm_hydro_api(
-        order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta, eps, rcond_min)
+        order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), offsets, indices, alpha, beta, eps,
+        rcond_min)
     return HydroRates(acc, drho, de, snn, vrel, nn, int(nfall), int(nfail))
 
 
@@ -113,8 +130,8 @@ def sph_forces(pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta) 
     return HydroRates(acc, None, de, snn, vrel, None)
 
 
-def gpm_operators(order, pos, mass, h, offsets, indices,
-                  rcond_min: float = RCOND_MIN) -> tuple[np.ndarray, int, int]:
+def gpm_operators(order, pos, mass, h, offsets, indices, rcond_min: float = RCOND_MIN,
+                  weight: str = "gaussian") -> tuple[np.ndarray, int, int]:
     """GPM gradient operators B_i (nb, ndim, nloc) of the local particles, with the fall-back
     and failure counts; see gpm_operators in fortran/gpm.f90."""
     for n, a in (("pos", pos), ("mass", mass), ("h", h)):
@@ -122,12 +139,13 @@ def gpm_operators(order, pos, mass, h, offsets, indices,
     check("offsets", offsets, I64)
     check("indices", indices, I32)
     nb = nbasis(pos.shape[0], order)
-    bop, nfall, nfail = _k.gpm_operators_api(order, pos, mass, h, offsets, indices, rcond_min, nb)
+    bop, nfall, nfail = _k.gpm_operators_api(order, pos, mass, h, weight_cut(weight), offsets, indices,
+                                             rcond_min, nb)
     return bop, int(nfall), int(nfail)
 
 
 def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets, indices, alpha, beta,
-                           eps) -> HydroRates:
+                           eps, weight: str = "gaussian") -> HydroRates:
     """GPM hydrodynamics in conservative (adjoint) form over a symmetric list; bop (nb, ndim,
     ntot) from gpm_operators with the ghosts' columns refreshed."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
@@ -136,5 +154,5 @@ def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets
     check("offsets", offsets, I64)
     check("indices", indices, I32)
     acc, drho, de, _divv, snn, vrel, nn = _k.gpm_hydro_conservative_api(
-        order, pos, vel, mass, rho, pres, cs, h, bop, offsets, indices, alpha, beta, eps)
+        order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bop, offsets, indices, alpha, beta, eps)
     return HydroRates(acc, drho, de, snn, vrel, nn)

@@ -204,6 +204,9 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
         "form": Key(str, "gradient", "GPM equations: the paper's fitted-gradient force, or its "
                     "conservative adjoint (momentum and energy conserved pair by pair)",
                     choices=("gradient", "conservative")),
+        "weight": Key(str, "gaussian", "GPM fit weight: the paper's Gaussian truncated at h "
+                      "(steps from e^-4 to 0 there), or the same minus e^-4 (continuous at h)",
+                      choices=("gaussian", "gaussian_c0")),
     },
     "smoothing": {
         "mode": Key(str, "fixed", "fixed kernel support h, or h adapted to a neighbour count",
@@ -617,12 +620,13 @@ def _cross_checks(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
 
 
 def _check_scheme(scheme: Mapping[str, Any], given: Mapping[str, Any], ctx: _Context) -> None:
-    """An explicit ``scheme.order`` other than 1, or ``scheme.form`` other than the default, is
-    meaningless for sph."""
-    if scheme["name"] == "sph" and "form" in given and scheme["form"] != "gradient":
-        raise SceneError(f"{ctx.where('scheme.form', 'scheme.name')}: scheme.form = "
-                         f"{scheme['form']!r} is only meaningful with scheme.name = 'gpm' "
-                         f"(leave it out for sph)")
+    """An explicit ``scheme.order`` other than 1, or ``scheme.form`` or ``scheme.weight`` other
+    than the default, is meaningless for sph."""
+    for key, default in (("form", "gradient"), ("weight", "gaussian")):
+        if scheme["name"] == "sph" and key in given and scheme[key] != default:
+            raise SceneError(f"{ctx.where('scheme.' + key, 'scheme.name')}: scheme.{key} = "
+                             f"{scheme[key]!r} is only meaningful with scheme.name = 'gpm' "
+                             f"(leave it out for sph)")
     if scheme["name"] == "sph" and "order" in given and scheme["order"] != 1:
         raise SceneError(f"{ctx.where('scheme.order', 'scheme.name')}: scheme.order = "
                          f"{scheme['order']} is only meaningful with scheme.name = 'gpm' "

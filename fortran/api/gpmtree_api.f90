@@ -16,23 +16,23 @@ subroutine gpm_nbasis_api(ndim, order, nb)
   nb = nbasis(ndim, order)
 end subroutine gpm_nbasis_api
 
-subroutine gpm_fit_api(ndim, ntot, nloc, order, pos, mass, h, nf, f, nnz, offsets, indices, &
+subroutine gpm_fit_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nf, f, nnz, offsets, indices, &
                        rcond_min, value, grad, lap, nfall, nfail)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_fit_fields
   implicit none
   integer, intent(in) :: ndim, ntot, nloc, order, nf
   integer(i8), intent(in) :: nnz
-  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), f(nf, ntot), rcond_min
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, f(nf, ntot), rcond_min
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(out) :: value(nf, nloc), grad(ndim, nf, nloc), lap(nf, nloc)
   integer, intent(out) :: nfall, nfail
-  call gpm_fit_fields(ndim, ntot, nloc, order, pos, mass, h, nf, f, nnz, offsets, indices, &
+  call gpm_fit_fields(ndim, ntot, nloc, order, pos, mass, h, wcut, nf, f, nnz, offsets, indices, &
                       rcond_min, value, grad, lap, nfall, nfail)
 end subroutine gpm_fit_api
 
-subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
+subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nnz, offsets, indices, &
                          alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro
@@ -40,13 +40,14 @@ subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs,
   integer, intent(in) :: ndim, ntot, nloc, order
   integer(i8), intent(in) :: nnz
   real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+  real(dp), intent(in) :: wcut
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps, rcond_min
   real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
   integer(i4), intent(out) :: nneigh(nloc)
   integer, intent(out) :: nfall, nfail
-  call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nnz, offsets, indices, &
+  call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nnz, offsets, indices, &
                  alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
 end subroutine gpm_hydro_api
 
@@ -80,23 +81,23 @@ subroutine sph_forces_api(ndim, ntot, nloc, pos, vel, mass, rho, pres, cs, h, nn
                   alpha, beta, acc, de, snn, vrel)
 end subroutine sph_forces_api
 
-subroutine gpm_operators_api(ndim, ntot, nloc, order, pos, mass, h, nnz, offsets, indices, rcond_min, &
+subroutine gpm_operators_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, offsets, indices, rcond_min, &
                              nbo, bop, nfall, nfail)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_operators
   implicit none
   integer, intent(in) :: ndim, ntot, nloc, order, nbo
   integer(i8), intent(in) :: nnz
-  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), rcond_min
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, rcond_min
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(out) :: bop(nbo, ndim, nloc)
   integer, intent(out) :: nfall, nfail
-  call gpm_operators(ndim, ntot, nloc, order, pos, mass, h, nnz, offsets, indices, rcond_min, &
+  call gpm_operators(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, offsets, indices, rcond_min, &
                      nbo, bop, nfall, nfail)
 end subroutine gpm_operators_api
 
-subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nbo, bop, &
+subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
                                       nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, &
                                       vrel, nneigh)
   use gpm_kinds, only: dp, i4, i8
@@ -105,12 +106,12 @@ subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, r
   integer, intent(in) :: ndim, ntot, nloc, order, nbo
   integer(i8), intent(in) :: nnz
   real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
-  real(dp), intent(in) :: bop(nbo, ndim, ntot)
+  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps
   real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
   integer(i4), intent(out) :: nneigh(nloc)
-  call gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, nbo, bop, &
+  call gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
                               nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
 end subroutine gpm_hydro_conservative_api

@@ -19,9 +19,9 @@ SCHEMES: dict[str, type[Scheme]] = {"gpm": GPM, "sph": SPH}
 GPM_FORMS: dict[str, type[Scheme]] = {"gradient": GPM, "conservative": GPMConservative}
 
 
-def make_scheme(name: str, order: int = 1, form: str = "gradient") -> Scheme:
+def make_scheme(name: str, order: int = 1, form: str = "gradient", weight: str = "gaussian") -> Scheme:
     if name == "gpm":
-        return GPM_FORMS[form](order=order)
+        return GPM_FORMS[form](order=order, weight=weight)
     return SCHEMES[name](order=order)
 
 

@@ -14,7 +14,7 @@ Two forms of the same fits (``scheme.form``):
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
@@ -26,14 +26,17 @@ from gpmtree.particles import Particles
 from gpmtree.schemes.base import Physics, Scheme
 
 
+@dataclass
 class GPM(Scheme):
+    weight: str = "gaussian"  # the fit weight, kernels.WEIGHTS
     name: ClassVar[str] = "gpm"
     list_mode: ClassVar[str] = "gather"
     evolves_density: ClassVar[bool] = True
 
     def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
         return kernels.gpm_hydro(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
-                                 nl.offsets, nl.indices, phys.alpha, phys.beta, phys.epsilon)
+                                 nl.offsets, nl.indices, phys.alpha, phys.beta, phys.epsilon,
+                                 weight=self.weight)
 
 
 class GPMConservative(GPM):
@@ -42,7 +45,7 @@ class GPMConservative(GPM):
     def prepare(self, p: Particles, nl: NeighbourList, phys: Physics) -> None:
         p.eos(phys.gamma)
         bloc, self._nfall, self._nfail = kernels.gpm_operators(self.order, p.pos, p.mass, p.h,
-                                                               nl.offsets, nl.indices)
+                                                               nl.offsets, nl.indices, weight=self.weight)
         nb, ndim, n = bloc.shape
         bop = np.empty((nb, ndim, p.ntot), dtype=np.float64, order="F")
         bop[:, :, :n] = bloc
@@ -54,5 +57,5 @@ class GPMConservative(GPM):
     def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
         r = kernels.gpm_hydro_conservative(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
                                            self._bop, nl.offsets, nl.indices, phys.alpha, phys.beta,
-                                           phys.epsilon)
+                                           phys.epsilon, weight=self.weight)
         return replace(r, nfall=self._nfall, nfail=self._nfail)

@@ -30,33 +30,39 @@ def random_state(rng, ndim: int, n: int = 400, h0: float = 0.35):
     return pos, vel, mass, rho, pres, cs, h
 
 
-def conservative(order, pos, vel, mass, rho, pres, cs, h):
+def conservative(order, pos, vel, mass, rho, pres, cs, h, weight="gaussian"):
     gof, gix = brute_csr(pos, h)
-    bop, nfall, nfail = kernels.gpm_operators(order, pos, mass, h, gof, gix)
+    bop, nfall, nfail = kernels.gpm_operators(order, pos, mass, h, gof, gix, weight=weight)
     assert nfail == 0
     sof, six = brute_csr(pos, h, mode="symmetric")
     return kernels.gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, sof, six,
-                                          ALPHA, BETA, EPS)
+                                          ALPHA, BETA, EPS, weight=weight)
 
 
-def gradient(order, pos, vel, mass, rho, pres, cs, h):
+def gradient(order, pos, vel, mass, rho, pres, cs, h, weight="gaussian"):
     gof, gix = brute_csr(pos, h)
-    return kernels.gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, gof, gix, ALPHA, BETA, EPS)
+    return kernels.gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, gof, gix, ALPHA, BETA, EPS,
+                             weight=weight)
 
 
+WEIGHTS = sorted(kernels.WEIGHTS)
+
+
+@pytest.mark.parametrize("weight", WEIGHTS)
 @pytest.mark.parametrize("ndim,order", [(2, 1), (2, 2), (3, 1), (3, 2)])
-def test_divergence_is_the_fitted_one(rng, ndim, order):
+def test_divergence_is_the_fitted_one(rng, ndim, order, weight):
     s = random_state(rng, ndim)
-    c, g = conservative(order, *s), gradient(order, *s)
+    c, g = conservative(order, *s, weight=weight), gradient(order, *s, weight=weight)
     scale = np.max(np.abs(g.drho))
     assert np.max(np.abs(c.drho - g.drho)) < 1e-11 * scale
     assert np.array_equal(c.nneigh, g.nneigh)
 
 
+@pytest.mark.parametrize("weight", WEIGHTS)
 @pytest.mark.parametrize("ndim,order", [(2, 1), (3, 1), (3, 2)])
-def test_momentum_and_energy_conserved_to_round_off(rng, ndim, order):
+def test_momentum_and_energy_conserved_to_round_off(rng, ndim, order, weight):
     pos, vel, mass, rho, pres, cs, h = s = random_state(rng, ndim)
-    r = conservative(order, *s)
+    r = conservative(order, *s, weight=weight)
     force = r.acc * mass                                  # m_k dv_k/dt
     fscale = np.sum(np.abs(force))
     assert np.max(np.abs(force.sum(axis=1))) < 1e-13 * fscale
@@ -66,7 +72,7 @@ def test_momentum_and_energy_conserved_to_round_off(rng, ndim, order):
     assert np.sum(np.abs(work)) > 0 and np.any(heat > 0)
     assert abs(np.sum(work) + np.sum(heat)) < 1e-12 * np.sum(np.abs(heat))
     # the gradient form does not conserve either: the test can tell the difference
-    gr = gradient(order, *s)
+    gr = gradient(order, *s, weight=weight)
     assert np.max(np.abs((gr.acc * mass).sum(axis=1))) > 1e-6 * fscale
 
 

@@ -16,12 +16,13 @@ from conftest import brute_csr
 from gpmtree import kernels
 
 
-def fit(order, pos, h, fields, mass=None, nquery=None):
+def fit(order, pos, h, fields, mass=None, nquery=None, weight="gaussian"):
     n = pos.shape[1]
     mass = np.ones(n) if mass is None else mass
     hh = np.full(n, h) if np.isscalar(h) else h
     off, idx = brute_csr(pos, hh, nquery)
-    return kernels.gpm_fit(order, np.asfortranarray(pos), mass, hh, np.asfortranarray(fields), off, idx)
+    return kernels.gpm_fit(order, np.asfortranarray(pos), mass, hh, np.asfortranarray(fields), off, idx,
+                           weight=weight)
 
 
 def poly_field(pos, degree, rng):
@@ -50,8 +51,9 @@ def poly_field(pos, degree, rng):
 CASES = [(ndim, order) for ndim in (1, 2, 3) for order in (1, 2, 3)]
 
 
+@pytest.mark.parametrize("weight", sorted(kernels.WEIGHTS))
 @pytest.mark.parametrize(("ndim", "order"), CASES)
-def test_exact_on_polynomials(ndim, order, rng):
+def test_exact_on_polynomials(ndim, order, weight, rng):
     n = {1: 60, 2: 400, 3: 1500}[ndim]
     pos = rng.uniform(0.0, 1.0, size=(ndim, n))
     target = 4 * kernels.nbasis(ndim, order)
@@ -63,7 +65,7 @@ def test_exact_on_polynomials(ndim, order, rng):
     pos = np.asfortranarray(np.hstack([pos[:, inner], pos[:, ~inner]]))
     nq = int(inner.sum())
     f, grad, lap = poly_field(pos, order, rng)
-    res = fit(order, pos, h, f[None, :], nquery=nq)
+    res = fit(order, pos, h, f[None, :], nquery=nq, weight=weight)
     f, grad, lap = f[:nq], grad[:, :nq], lap[:nq]
     assert res.nfail == 0 and res.nfall == 0
     scale = np.max(np.abs(grad))
@@ -76,7 +78,7 @@ def test_exact_on_polynomials(ndim, order, rng):
     if order < 3:
         # one degree more is not reproduced: the test can tell orders apart
         f2, grad2, _ = poly_field(pos, order + 1, rng)
-        res2 = fit(order, pos, h, f2[None, :], nquery=nq)
+        res2 = fit(order, pos, h, f2[None, :], nquery=nq, weight=weight)
         assert np.max(np.abs(res2.grad[:, 0, :] - grad2[:, :nq])) > 1e-4
 
 
@@ -125,6 +127,34 @@ def test_figure1_cases(case, xs, background):
         assert abs(kg - 1.0) > 1.0                      # eq. (1) obliterated by the background
     elif case in (1, 3):
         assert abs(kg - 1.0) < 1e-12
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_c0_weight_makes_the_fit_continuous_at_h(order, rng):
+    # one neighbour moved across r = h by 2e-8 h: with the paper's weight (e^-4 at r = h, 0
+    # beyond) the fitted gradient of a non-polynomial field jumps by a finite amount; with
+    # gaussian_c0 it changes by O(2e-8), as for any other small displacement
+    h = 0.3
+    pos = rng.uniform(-0.35, 0.35, size=(2, 60))
+    pos[:, 0] = 0.0
+    pos[:, 1] = [h * np.cos(0.7), h * np.sin(0.7)]
+    jumps = {}
+    for weight in sorted(kernels.WEIGHTS):
+        grads = []
+        for r in (1.0 - 1e-8, 1.0 + 1e-8):
+            q = pos.copy()
+            q[:, 1] *= r
+            f = np.sin(3.0 * q[0]) * np.cos(2.0 * q[1])
+            res = fit(order, q, np.full(60, h), f[None, :], nquery=1, weight=weight)
+            grads.append(res.grad[:, 0, 0])
+        jumps[weight] = np.max(np.abs(grads[1] - grads[0])) / np.max(np.abs(grads[0]))
+    assert jumps["gaussian"] > 1e-4       # e^-4 of one weight in ~30: ~1e-3 relative
+    assert jumps["gaussian_c0"] < 1e-6    # O(1e-8) times the fit's sensitivity
+
+
+def test_unknown_weight_rejected():
+    with pytest.raises(ValueError, match="unknown GPM weight 'cubic'"):
+        kernels.weight_cut("cubic")
 
 
 def test_degenerate_fit_is_counted():

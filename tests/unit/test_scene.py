@@ -321,14 +321,16 @@ def test_scheme_order_only_for_gpm():
     assert sph.get("scheme.order") == 1
 
 
-def test_scheme_form_only_for_gpm():
+@pytest.mark.parametrize(("key", "value", "wrong"), [("form", "conservative", "adjoint"),
+                                                     ("weight", "gaussian_c0", "cubic")])
+def test_scheme_form_and_weight_only_for_gpm(key, value, wrong):
     sph = edit(edit(FULL, 'name = "gpm"', 'name = "sph"'), "order = 2\n", "")
-    message = error_of(edit(sph, 'name = "sph"', 'name = "sph"\nform = "conservative"'))
-    assert message.startswith("runs/x.toml: scheme.form = 'conservative' is only meaningful with "
+    message = error_of(edit(sph, 'name = "sph"', f'name = "sph"\n{key} = "{value}"'))
+    assert message.startswith(f"runs/x.toml: scheme.{key} = '{value}' is only meaningful with "
                               "scheme.name = 'gpm'")
-    assert load_text(FULL, PATH, ["scheme.form=conservative"]).get("scheme.form") == "conservative"
-    bad = error_of(edit(FULL, 'name = "gpm"', 'name = "gpm"\nform = "adjoint"'))
-    assert bad.startswith("runs/x.toml: scheme.form = 'adjoint'") and "'conservative'" in bad
+    assert load_text(FULL, PATH, [f"scheme.{key}={value}"]).get(f"scheme.{key}") == value
+    bad = error_of(edit(FULL, 'name = "gpm"', f'name = "gpm"\n{key} = "{wrong}"'))
+    assert bad.startswith(f"runs/x.toml: scheme.{key} = '{wrong}'") and f"'{value}'" in bad
 
 
 # --------------------------------------------------------------------------------------------
