@@ -7,7 +7,8 @@
 !>   Paper slip: eq. (13) prints N = h^3 pi^(3/2) erf(2)^3 = 5.49 h^3; a Gaussian with exponent
 !>   4 r^2/h^2 has the 1-D integral h sqrt(pi)/2 erf(2), so the cube truncation would give
 !>   (h sqrt(pi)/2 erf 2)^3 = 0.686 h^3 (the paper lost 1/2^3), and the ball truncation the
-!>   code uses is 0.664 h^3.
+!>   code uses is 0.664 h^3.  The fits in gpm.f90 compute the weight inline, optionally minus
+!>   e^-4 (scheme.weight = "gaussian_c0") so that it is continuous at r = h.
 !> * SPH cubic spline (Monaghan & Lattanzio 1985) in GADGET's support-radius form, q = r/H:
 !>   W = sigma_d/H^d * (1 - 6q^2 + 6q^3) for q < 1/2, 2(1-q)^3 for 1/2 <= q < 1, 0 beyond,
 !>   sigma_1 = 4/3, sigma_2 = 40/(7 pi), sigma_3 = 8/pi.

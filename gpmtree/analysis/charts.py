@@ -31,7 +31,12 @@ METHODS = [  # label, scheme, order, form (GPM), integrator, cfl
 
 
 def _scheme(scheme: str, order: int, form: str) -> list[str]:
-    return [f"scheme.name={scheme}"] + ([f"scheme.order={order}", f"scheme.form={form}"] if scheme == "gpm" else [])
+    """Scene overrides of a method; the conservative form runs with the continuous weight, as its
+    scenes do (sod_2d_conservative.toml)."""
+    if scheme != "gpm":
+        return [f"scheme.name={scheme}"]
+    weight = "gaussian_c0" if form == "conservative" else "gaussian"
+    return [f"scheme.name={scheme}", f"scheme.order={order}", f"scheme.form={form}", f"scheme.weight={weight}"]
 
 
 def _runs() -> Path:

@@ -20,14 +20,15 @@ def test_l1_errors_converge(runs):
     (_, mc), (_, mf) = runs
     ec, ef = mc["errors"], mf["errors"]
     # with the jump conditions held by conservation, the errors fall at least as h^(1/2), the
-    # classical rate of a captured contact (measured ratios 1.63-1.83 per halving, h^0.7-0.9;
-    # the gradient form manages 1.30-1.39)
+    # classical rate of a captured contact (measured ratios 1.69-1.92 per halving, h^0.75-0.95,
+    # with the scene's continuous weight; 1.63-1.83 with the paper's; the gradient form manages
+    # 1.30-1.39)
     for key in ("rho_L1", "p_L1", "v_L1", "e_L1"):
         assert ec[key] / ef[key] > 2**0.5, (key, ec[key], ef[key])
-    # absolute bound at the fine level: the full 2-D scene (twice finer) measures 4.2e-3, and
+    # absolute bound at the fine level: the full 2-D scene (twice finer) measures 3.1e-3, and
     # the gradient form at this resolution 1.2e-2; twice the spacing gives at most twice the
-    # error (measured 6.1e-3)
-    assert ef["rho_L1"] < 2 * 4.2e-3
+    # error (measured 5.2e-3; 6.1e-3 with the paper's truncated weight)
+    assert ef["rho_L1"] < 2 * 3.1e-3
 
 
 def test_conservation_to_time_integration_error(runs):
@@ -37,5 +38,5 @@ def test_conservation_to_time_integration_error(runs):
         # the forces are antisymmetric pair by pair: the mirrored tubes' momenta cancel to round-off
         assert abs(c["momentum_x_rel"]) < 1e-12
         # and the heating is the adjoint of the work: total energy changes only by the kick-drift-
-        # kick time error (measured 1.1e-6 coarse, 2.8e-7 fine; the gradient form: 1.7e-3)
+        # kick time error (measured 1.6e-6 coarse, 7.9e-7 fine; the gradient form: 1.7e-3)
         assert abs(c["energy_rel"]) < 1e-5
