@@ -34,7 +34,7 @@ def _scheme(scheme: str, order: int, form: str) -> list[str]:
     """Scene overrides of a method; the conservative form runs with the continuous weight, as its
     scenes do (sod_2d_conservative.toml)."""
     if scheme != "gpm":
-        return [f"scheme.name={scheme}"]
+        return [f"scheme.name={scheme}", "scheme.order=1"]   # the base scenes may set a GPM order
     weight = "gaussian_c0" if form == "conservative" else "gaussian"
     return [f"scheme.name={scheme}", f"scheme.order={order}", f"scheme.form={form}", f"scheme.weight={weight}"]
 
@@ -59,7 +59,7 @@ def wave_ladder(quick: bool) -> list[dict]:
             _, m = run_scene(_runs() / "hydro/soundwave_2d.toml", ov)
             rows.append({"problem": "soundwave", "method": label, "particles": m["particles"],
                          "wall_s": m["wall_time_s"], "error": m["errors"]["v_L1"], "steps": m["steps"]})
-            print(f"  wave nx={nx:4d} {label:20s} L1 {rows[-1]['error']:.3e}  {m['wall_time_s']:.2f} s", flush=True)
+            print(f"  wave nx={nx:4d} {label:24s} L1 {rows[-1]['error']:.3e}  {m['wall_time_s']:.2f} s", flush=True)
     return rows
 
 
@@ -89,7 +89,7 @@ def sod_ladder(quick: bool) -> list[dict]:
                 continue
             rows.append({"problem": "sod", "method": label, "particles": m["particles"], "wall_s": m["wall_time_s"],
                          "error": m["errors"]["rho_L1"], "steps": m["steps"]})
-            print(f"  sod  nx={nx:4d} {label:20s} L1 {rows[-1]['error']:.3e}  {m['wall_time_s']:.2f} s", flush=True)
+            print(f"  sod  nx={nx:4d} {label:24s} L1 {rows[-1]['error']:.3e}  {m['wall_time_s']:.2f} s", flush=True)
     return rows
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -29,3 +30,19 @@ def test_bench_quick_tree_and_dgemm(tmp_path):
     assert res["dgemm_flops_per_core"] > 1e8
     assert set(res["tree"]["growth_exponent"]) == {"build", "search"}
     assert [row["particles"] for row in res["tree"]["rows"]] == [10000, 100000]
+
+
+def test_charts_quick_runs_every_method(tmp_path):
+    # the command drives every scheme through the base scenes' overrides: a scene key the
+    # schema rejects for one method (e.g. a GPM order for SPH) fails it here, not in a long run
+    from gpmtree.analysis.charts import METHODS
+
+    env = dict(os.environ, PYTHONSAFEPATH="1")
+    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--out", str(tmp_path)],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0, r.stderr
+    for name in ("soundwave", "sod"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 0
+        rows = list(csv.DictReader((tmp_path / f"{name}.csv").open()))
+        assert {row["method"] for row in rows} == {m[0] for m in METHODS}
+        assert all(float(row["error"]) > 0 for row in rows)
