@@ -1,6 +1,6 @@
 """Work-precision charts (issue "Speed against accuracy"): error against wall time and against
 particle count over a ladder of resolutions, for GPM order 1, GPM order 2, GPM order 1 in
-conservative form and reference SPH,
+conservative form with the continuous weight (Sod only, see wave_methods) and reference SPH,
 and for Euler against kick-drift-kick.
 
     gpmtree charts [--out reports/charts] [--quick]
@@ -8,8 +8,8 @@ and for Euler against kick-drift-kick.
 * linear sound wave (runs/hydro/soundwave_2d.toml, one period, pseudo-random lattice with
   jitter 0.25 so the fit order matters, h = 3.13 spacings): L1 error of v_x in units of the
   amplitude against the analytic wave;
-* Sod tube (runs/hydro/sod_2d.toml, t = 0.2, GPM h = 3 spacings, SPH 28 neighbours): mean
-  L1 density error per particle against the exact Riemann solution.
+* Sod tube (runs/hydro/sod_2d.toml, t = 0.2, GPM h = 3 spacings, SPH and conservative GPM
+  28 neighbours): mean L1 density error per particle against the exact Riemann solution.
 Each chart names the method that reaches a common error level (the second smallest of the
 methods' best errors) soonest, by log-log interpolation of wall time against error.  Writes PNG and CSV per problem.
 """
@@ -28,6 +28,15 @@ METHODS = [  # label, scheme, order, form (GPM), integrator, cfl
     ("SPH, kdk", "sph", 1, "gradient", "kdk", 0.1),
     ("GPM order 2, Euler", "gpm", 2, "gradient", "euler", 0.0125),
 ]
+
+
+def wave_methods() -> list[tuple]:
+    """The wave ladder's methods: all but the conservative form, whose zeroth-order error on the
+    ladder's pseudo-random particles (a uniform pressure is not force-free) leaves 12-24
+    amplitudes of velocity noise at 16-64 particles per wavelength, and whose steps then
+    shrink so far that the 128 rung runs for tens of minutes; it is a shock scheme for ordered
+    particles (README, "Conservative form")."""
+    return [m for m in METHODS if m[3] != "conservative"]
 
 
 def _scheme(scheme: str, order: int, form: str) -> list[str]:
@@ -49,7 +58,7 @@ def wave_ladder(quick: bool) -> list[dict]:
 
     rows = []
     for nx in ([16, 32] if quick else [16, 32, 64, 128]):
-        for label, scheme, order, form, integ, cfl in METHODS:
+        for label, scheme, order, form, integ, cfl in wave_methods():
             if integ == "euler" and nx > (32 if quick else 64):
                 continue   # Euler's tiny steps: the ladder's top rung would dominate the run time
             ov = [f"particles.n=[{nx},{max(nx // 8, 2)}]", "particles.arrangement=pseudorandom",

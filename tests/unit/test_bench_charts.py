@@ -35,14 +35,14 @@ def test_bench_quick_tree_and_dgemm(tmp_path):
 def test_charts_quick_runs_every_method(tmp_path):
     # the command drives every scheme through the base scenes' overrides: a scene key the
     # schema rejects for one method (e.g. a GPM order for SPH) fails it here, not in a long run
-    from gpmtree.analysis.charts import METHODS
+    from gpmtree.analysis.charts import METHODS, wave_methods
 
     env = dict(os.environ, PYTHONSAFEPATH="1")
     r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--out", str(tmp_path)],
                        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
     assert r.returncode == 0, r.stderr
-    for name in ("soundwave", "sod"):
+    for name, methods in (("soundwave", wave_methods()), ("sod", METHODS)):
         assert (tmp_path / f"{name}.png").stat().st_size > 0
         rows = list(csv.DictReader((tmp_path / f"{name}.csv").open()))
-        assert {row["method"] for row in rows} == {m[0] for m in METHODS}
+        assert {row["method"] for row in rows} == {m[0] for m in methods}
         assert all(float(row["error"]) > 0 for row in rows)
