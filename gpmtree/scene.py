@@ -622,8 +622,8 @@ def _cross_checks(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
 def _check_scheme(scheme: Mapping[str, Any], given: Mapping[str, Any], ctx: _Context) -> None:
     """An explicit ``scheme.order`` other than 1, or ``scheme.form`` or ``scheme.weight`` other
     than the default, is meaningless for sph."""
-    for key, default in (("form", "gradient"), ("weight", "gaussian")):
-        if scheme["name"] == "sph" and key in given and scheme[key] != default:
+    for key in ("form", "weight"):
+        if scheme["name"] == "sph" and key in given and scheme[key] != CORE_SCHEMA["scheme"][key].default:
             raise SceneError(f"{ctx.where('scheme.' + key, 'scheme.name')}: scheme.{key} = "
                              f"{scheme[key]!r} is only meaningful with scheme.name = 'gpm' "
                              f"(leave it out for sph)")

@@ -34,7 +34,7 @@ def wave_methods() -> list[tuple]:
     """The wave ladder's methods: all but the conservative form, whose zeroth-order error on the
     ladder's pseudo-random particles (a uniform pressure is not force-free) leaves 12-24
     amplitudes of velocity noise at 16-64 particles per wavelength, and whose steps then
-    shrink so far that the 128 rung runs for tens of minutes; it is a shock scheme for ordered
+    shrink so far that the 128 rung ran for over 10 minutes (stopped); it is a shock scheme for ordered
     particles (README, "Conservative form")."""
     return [m for m in METHODS if m[3] != "conservative"]
 
