@@ -9,4 +9,4 @@ core_lib = static_library('gpmcore',
   'sph.f90',
   pic: true)
 # The only files f2py reads: thin wrappers with explicit-shape arrays and plain types.
-api_sources = files('api/gpmtree_api.f90', 'api/tree_api.f90', 'api/gravity_api.f90')
+api_sources = files('api/gpmtree_api.f90', 'api/tree_api.f90', 'api/gravity_api.f90', 'api/spmhd_api.f90')

@@ -130,6 +130,37 @@ def sph_forces(pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta) 
     return HydroRates(acc, None, de, snn, vrel, None)
 
 
+@dataclass(frozen=True)
+class MHDRates:
+    """Right-hand sides of the reference SPMHD (sph_mhd_forces) for the nloc local particles."""
+
+    acc: np.ndarray  # (ndim, nloc) dv/dt, pressure + magnetic stress + viscosity (+ Borve term)
+    de: np.ndarray  # (nloc,) d(specific internal energy)/dt, as sph_forces (no magnetic part)
+    db: np.ndarray  # (ndim, nloc) db/dt, the "B" form of the induction equation
+    divb: np.ndarray  # (nloc,) SPH divergence of b (difference form), a monitor
+    snn: np.ndarray  # distance to the nearest other particle
+    vrel: np.ndarray  # speed relative to that particle
+
+
+def sph_mhd_forces(pos, vel, mass, rho, pres, cs, h, b, offsets, indices, alpha, beta,
+                   borve: bool = False) -> MHDRates:
+    """Reference SPMHD (Price & Monaghan 2005; Price 2012 sec. 5; Phantom) over a symmetric list,
+    Gaussian units (magnetic stress (b b - |b|^2/2 I)/(4 pi)); b is (ndim, ntot) like vel.  The
+    momentum and induction sums use sph_forces' kernel average Wbar_ij; with b = 0 acc and de
+    equal sph_forces' bit for bit.  borve=True subtracts b_i (div b)_i/rho_i (Borve et al. 2001),
+    which breaks exact momentum and energy conservation.  Equations: fortran/sph.f90."""
+    for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
+                 ("cs", cs), ("h", h), ("b", b)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    if b.shape != vel.shape:
+        raise ValueError(f"b: expected shape {vel.shape} (as vel), got {b.shape}")
+    acc, de, db, divb, snn, vrel = _k.sph_mhd_forces_api(pos, vel, mass, rho, pres, cs, h, b, offsets, indices,
+                                                         alpha, beta, int(bool(borve)))
+    return MHDRates(acc, de, db, divb, snn, vrel)
+
+
 def gpm_operators(order, pos, mass, h, offsets, indices, rcond_min: float = RCOND_MIN,
                   weight: str = "gaussian") -> tuple[np.ndarray, int, int]:
     """GPM gradient operators B_i (nb, ndim, nloc) of the local particles, with the fall-back
