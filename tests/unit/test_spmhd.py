@@ -44,8 +44,9 @@ def with_ghosts(pos: np.ndarray, box: np.ndarray, reach: float) -> tuple[np.ndar
 
 
 def pair_terms(pos, h, offsets, indices):
-    """(i, j, g_ij, x_ij) of every pair the kernels use: grad_i Wbar_ij = g_ij x_ij, x_ij = x_i - x_j
-    (numpy re-derivation from the kernel definition in fortran/kernels.f90, for the rates below)."""
+    """(i, j, g_ij, gh_ij, x_ij) of every pair the kernels use, x_ij = x_i - x_j:
+    grad_i Wbar_ij = g_ij x_ij and grad_i W(r_ij, H_i) = gh_ij x_ij (numpy, from the kernel
+    definition in fortran/kernels.f90)."""
     ndim = pos.shape[0]
     nloc = offsets.size - 1
     i = np.repeat(np.arange(nloc), np.diff(offsets))
@@ -64,8 +65,9 @@ def pair_terms(pos, h, offsets, indices):
 
 
 def periodic_state(rng, ndim: int, n: int, nngb: float = 40.0, random_b: bool = True):
-    """Random particles in the unit periodic box with ghosts: unequal masses, H varying by +-20 %,
-    random rho, P, converging velocities (viscosity acts) and a random b; ghosts copy their source."""
+    """Random particles in the unit periodic box with ghosts: unequal masses, H varying by
+    +-20 %, random rho, P, converging velocities (viscosity acts) and a random b; ghosts copy
+    their source.  Returns (fields, offsets, indices, nloc) with symmetric lists."""
     box = np.ones(ndim)
     pos = np.asfortranarray(rng.random((ndim, n)))
     h0 = (nngb / (n * {1: 2.0, 2: np.pi, 3: 4.0 * np.pi / 3.0}[ndim])) ** (1.0 / ndim)
@@ -75,18 +77,30 @@ def periodic_state(rng, ndim: int, n: int, nngb: float = 40.0, random_b: bool = 
     b = rng.normal(size=(ndim, n)) if random_b else np.zeros((ndim, n))
     mass, rho, pres = rng.uniform(0.5, 1.5, n), rng.uniform(0.8, 1.2, n), rng.uniform(0.5, 1.5, n)
     cs = np.sqrt(1.4 * pres / rho)
+
     def col(a):
         return np.asfortranarray(a[:, src])
 
-    f = dict(pos=allpos, vel=col(vel), mass=mass[src], rho=rho[src], pres=pres[src], cs=cs[src],
-             h=hloc[src], b=col(b))
+    f = {"pos": allpos, "vel": col(vel), "mass": mass[src], "rho": rho[src], "pres": pres[src],
+         "cs": cs[src], "h": hloc[src], "b": col(b)}
     off, idx = brute_csr(allpos, f["h"], n, mode="symmetric")
     return f, off, idx, n
 
 
-def mhd(f, off, idx, borve=False, alpha=ALPHA, beta=BETA):
-    return kernels.sph_mhd_forces(f["pos"], f["vel"], f["mass"], f["rho"], f["pres"], f["cs"], f["h"], f["b"],
-                                  off, idx, alpha, beta, borve=borve)
+def mhd(f, off, idx, borve=False):
+    return kernels.sph_mhd_forces(f["pos"], f["vel"], f["mass"], f["rho"], f["pres"], f["cs"],
+                                  f["h"], f["b"], off, idx, ALPHA, BETA, borve=borve)
+
+
+def hydro(f, off, idx, pres, alpha, beta):
+    """sph_forces on the same state with the given pressure (no field)."""
+    return kernels.sph_forces(f["pos"], f["vel"], f["mass"], f["rho"], pres, f["cs"], f["h"], off,
+                              idx, alpha, beta)
+
+
+def uniform(b0, n: int) -> np.ndarray:
+    """(len(b0), n) Fortran-ordered copies of the vector b0."""
+    return np.asfortranarray(np.repeat(np.asarray(b0, float)[:, None], n, 1))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -94,10 +108,9 @@ def mhd(f, off, idx, borve=False, alpha=ALPHA, beta=BETA):
 def test_zero_field_is_sph_forces_bit_for_bit(rng, ndim):
     # breaks if the hydrodynamic sums of sph_mhd_forces are formed in another order than
     # sph_forces' (a fused P + |b|^2/(8 pi) stress, a different Wbar, viscosity or pair set)
-    f, off, idx, n = periodic_state(rng, ndim, 300, random_b=False)
+    f, off, idx, _ = periodic_state(rng, ndim, 300, random_b=False)
     r = mhd(f, off, idx)
-    s = kernels.sph_forces(f["pos"], f["vel"], f["mass"], f["rho"], f["pres"], f["cs"], f["h"], off, idx,
-                           ALPHA, BETA)
+    s = hydro(f, off, idx, f["pres"], ALPHA, BETA)
     for name in ("acc", "snn", "vrel"):
         assert np.array_equal(getattr(r, name), getattr(s, name)), name
     assert np.array_equal(r.de, s.du)
@@ -136,7 +149,8 @@ def test_momentum_and_energy_conserved_to_round_off(rng, ndim):
     assert np.any(heat > 0)   # viscosity acts (approaching pairs)
 
     def rate(drho_dt):
-        return np.sum(work) + np.sum(heat) + np.sum(dmag_b - m * b2 / (8 * np.pi * rho**2) * drho_dt)
+        dmag_rho = -m * b2 / (8 * np.pi * rho**2) * drho_dt
+        return np.sum(work) + np.sum(heat) + np.sum(dmag_b + dmag_rho)
 
     # with the matching Wbar continuity sum: conserved to round-off (breaks if the induction
     # or the magnetic stress changes form: they are each other's adjoints through Wbar)
@@ -158,7 +172,8 @@ def cubic_lattice(ndim: int, nper: int, h_over_dx: float):
     return pos, box, h_over_dx / nper
 
 
-def uniform_field_state(pos, box, H, b0, rng_vel=None):
+def uniform_field_state(pos, box, H, b0):
+    """Equal masses and H, summed density, no pressure, b = b0, at rest; periodic ghosts."""
     ndim, n = pos.shape
     allpos, src = with_ghosts(pos, box, 1.001 * H)
     ntot = allpos.shape[1]
@@ -168,8 +183,8 @@ def uniform_field_state(pos, box, H, b0, rng_vel=None):
     rho, _ = kernels.sph_density(allpos, mass, h, go, gi)
     rho = np.ascontiguousarray(rho[src])
     off, idx = brute_csr(allpos, h, n, mode="symmetric")
-    f = dict(pos=allpos, vel=np.zeros((ndim, ntot), order="F"), mass=mass, rho=rho, pres=np.zeros(ntot),
-             cs=np.ones(ntot), h=h, b=np.asfortranarray(np.repeat(np.asarray(b0, float)[:, None], ntot, 1)))
+    f = {"pos": allpos, "vel": np.zeros((ndim, ntot), order="F"), "mass": mass, "rho": rho,
+         "pres": np.zeros(ntot), "cs": np.ones(ntot), "h": h, "b": uniform(b0, ntot)}
     return f, off, idx, n
 
 
@@ -201,8 +216,9 @@ def test_uniform_field_on_pseudorandom_particles():
     err0 = np.linalg.norm(r0.acc, axis=0) / unit
     err1 = np.linalg.norm(r1.acc, axis=0) / unit
     # the known defect: a uniform field pushes disordered particles with a force of order
-    # b^2/(8 pi rho H) (measured median 0.50 at jitter 0.25 dx; 0 on the lattice above); the
-    # bound 0.1 fails only if the magnetic force were (wrongly) built from b_i - b_j
+    # b^2/(8 pi rho H) (measured median 0.50, max 1.26 at jitter 0.25 dx and 58 neighbours;
+    # 0 on the lattice above); the bound 0.1 fails if a uniform field exerted no force on
+    # disordered particles (a stress built from b_i - b_j, or one constant-stress-corrected)
     assert np.median(err0) > 0.1
     # Borve leaves the size unchanged (the two agree to round-off: for uniform b,
     # acc = (b (b.X) - |b|^2/2 X)/(4 pi) without and -|b|^2/(8 pi) X with the term,
@@ -214,8 +230,7 @@ def test_uniform_field_on_pseudorandom_particles():
     assert np.allclose(r1.acc - np.outer(bh, par1), r0.acc - np.outer(bh, par0), rtol=0,
                        atol=1e-13 * unit.max())
     # ... which is exactly the force of an isotropic pressure |b|^2/(8 pi): no tension is left
-    p = np.full(f["pos"].shape[1], b0 @ b0 / (8 * np.pi))
-    s = kernels.sph_forces(f["pos"], f["vel"], f["mass"], f["rho"], p, f["cs"], f["h"], off, idx, 0.0, 0.0)
+    s = hydro(f, off, idx, np.full(f["pos"].shape[1], b0 @ b0 / (8 * np.pi)), 0.0, 0.0)
     assert np.max(np.abs(r1.acc - s.acc)) < 1e-13 * np.max(np.abs(s.acc))
 
 
@@ -226,8 +241,8 @@ def test_borve_turns_tension_along_b_into_repulsion():
     b0 = np.array([0.0, 0.0, 1.0])
     for sep, along in ((np.array([0.0, 0.0, 0.3]), True), (np.array([0.3, 0.0, 0.0]), False)):
         pos = np.asfortranarray(np.column_stack([np.zeros(3), sep]))
-        f = dict(pos=pos, vel=np.zeros((3, 2), order="F"), mass=np.ones(2), rho=np.ones(2), pres=np.zeros(2),
-                 cs=np.ones(2), h=np.ones(2), b=np.asfortranarray(np.column_stack([b0, b0])))
+        f = {"pos": pos, "vel": np.zeros((3, 2), order="F"), "mass": np.ones(2), "rho": np.ones(2),
+             "pres": np.zeros(2), "cs": np.ones(2), "h": np.ones(2), "b": uniform(b0, 2)}
         off, idx = brute_csr(pos, f["h"], mode="symmetric")
         push0 = -mhd(f, off, idx).acc[:, 0] @ sep              # > 0: particle 0 pushed away from 1
         push1 = -mhd(f, off, idx, borve=True).acc[:, 0] @ sep
@@ -250,8 +265,8 @@ def test_induction_with_a_linear_velocity(rng, ndim):
     go, gi = brute_csr(pos, h)
     rho, _ = kernels.sph_density(pos, mass, h, go, gi)
     off, idx = brute_csr(pos, h, mode="symmetric")
-    f = dict(pos=pos, vel=np.asfortranarray(A @ pos), mass=mass, rho=rho, pres=np.ones(n), cs=np.ones(n), h=h,
-             b=np.asfortranarray(np.repeat(b0[:, None], n, 1)))
+    f = {"pos": pos, "vel": np.asfortranarray(A @ pos), "mass": mass, "rho": rho,
+         "pres": np.ones(n), "cs": np.ones(n), "h": h, "b": uniform(b0, n)}
     r = mhd(f, off, idx)
     # exact identity for any arrangement: with T_i = sum_j m_j g_ij x_ij x_ij^T,
     # db_i = -(A T_i b - b tr(A T_i))/rho_i (breaks with any error in the induction sum)
@@ -276,4 +291,4 @@ def test_induction_with_a_linear_velocity(rng, ndim):
     c = np.einsum("an,a->n", r.db[:, inner], exact[:, 0]) / (exact[:, 0] @ exact[:, 0])
     assert np.max(np.abs(r.db[:, inner] - c * exact)) < 1e-12 * dscale   # parallel to A b - b tr A
     assert np.max(np.abs(c - 1.0)) < 3e-2
-    assert not np.any(np.abs(r.divb[inner]) > 1e-12 * np.linalg.norm(b0) / H)
+    assert not np.any(r.divb)                      # uniform b: every b_i - b_j is 0
