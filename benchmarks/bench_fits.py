@@ -138,13 +138,22 @@ def main() -> None:
         offs, idxs = (np.ascontiguousarray(a) for a in neighbours(tree, pos, 1.1 * h, nloc, mode="symmetric"))
         for o in map(int, args.orders.split(",")):
             bops[o] = _k.gpm_operators_ref_api(o, pos, mass, h, wc, offa, idxa, RCOND_MIN, nbasis(3, o))[0]
+    nob = np.zeros((0, pos.shape[1]), order="F")  # no magnetic field (the kernels' nbf = 0)
+
+    def _nomhd(out):  # the new kernels' outputs without db, divb: the old kernels' order
+        return out[:4] + out[6:]
+
     calls = {
-        "conservative": lambda o, ref: (_k.gpm_hydro_conservative_ref_api if ref else _k.gpm_hydro_conservative_api)(
-            o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], offs, idxs, alpha, beta, eps, nloc=nloc),
+        "conservative": lambda o, ref: _k.gpm_hydro_conservative_ref_api(
+            o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], offs, idxs, alpha, beta, eps, nloc=nloc) if ref else
+        _nomhd(_k.gpm_hydro_conservative_api(o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], nob, offs, idxs, alpha,
+                                             beta, eps, nloc=nloc)),
         "fit": lambda o, ref: (_k.gpm_fit_ref_api if ref else _k.gpm_fit_api)(
             o, pos, mass, h, wc, fields, off, idx, RCOND_MIN, nloc=nloc),
-        "hydro": lambda o, ref: (_k.gpm_hydro_ref_api if ref else _k.gpm_hydro_api)(
-            o, pos, vel, mass, rho, pres, cs, h, wc, off, idx, alpha, beta, eps, RCOND_MIN, nloc=nloc),
+        "hydro": lambda o, ref: _k.gpm_hydro_ref_api(
+            o, pos, vel, mass, rho, pres, cs, h, wc, off, idx, alpha, beta, eps, RCOND_MIN, nloc=nloc) if ref else
+        _nomhd(_k.gpm_hydro_api(o, pos, vel, mass, rho, pres, cs, h, wc, nob, off, idx, alpha, beta, eps, RCOND_MIN,
+                                nloc=nloc)),
         "operators": lambda o, ref: (_k.gpm_operators_ref_api if ref else _k.gpm_operators_api)(
             o, pos, mass, h, wc, off, idx, RCOND_MIN, nbasis(3, o), nloc=nloc),
     }

@@ -34,6 +34,7 @@ module gpm_gpm
   private
   !> Largest basis (3-D order 3): leading dimension of the per-particle moment and fit arrays.
   integer, parameter :: nbx = 20
+  real(dp), parameter :: pi = 3.14159265358979323846_dp
   public :: nbasis, gpm_fit_fields, gpm_hydro, gpm_operators, gpm_hydro_conservative, max_row
 
 contains
@@ -412,31 +413,40 @@ contains
     end do
   end subroutine gpm_fit_fields
 
-  !> GPM hydrodynamic right-hand sides for the nloc local particles (see the module header).
+  !> GPM (M)HD right-hand sides for the nloc local particles (see the module header).
   !> pos, vel, mass, rho, pres, cs, h cover local particles and ghosts (ntot); the CSR lists
   !> hold each local particle's neighbours within at least h_i (a list with a skin is fine).
   !> Outputs: acc (dv/dt), drho (drho/dt), de (de/dt, e the specific internal energy), divv;
   !> for the time step: snn (distance to the nearest other particle), vrel (speed relative to
   !> it), nneigh (neighbours within h_i, self excluded); fit statistics nfall, nfail.
-  subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nnz, offsets, indices, &
-                       alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
-    integer, intent(in) :: ndim, ntot, nloc, order
+  !> MHD (nbf = ndim; nbf = 0 is hydrodynamics and costs nothing more): the field b(nbf, ntot)
+  !> in Gaussian units adds nbf right-hand sides to the same factored fit, and with the fitted
+  !> gradients at particle i (eqs. 6-7, 17; (curl b) x b = (b.grad) b - grad(b^2/2)):
+  !>   dv_d/dt += sum_e b_e (d_e b_d - d_d b_e)/(4 pi rho_i),
+  !>   db_d/dt  = sum_e b_e d_e v_d - b_d div v,   divb = sum_d d_d b_d.
+  subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
+                       indices, alpha, beta, eps, rcond_min, acc, drho, de, divv, db, divb, snn, vrel, nneigh, &
+                       nfall, nfail)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbf
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
-    real(dp), intent(in) :: wcut
+    real(dp), intent(in) :: wcut, b(nbf, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
     real(dp), intent(in) :: alpha, beta, eps, rcond_min
     real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+    real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
     integer(i4), intent(out) :: nneigh(nloc)
     integer, intent(out) :: nfall, nfail
-    integer, parameter :: ldf = 3 + 2
-    integer :: ld, i, j, nn, k, d, uo, nf, kmin
+    integer, parameter :: ldf = 3 + 2 + 3
+    integer :: ld, i, j, nn, k, d, e, uo, nf, kmin, ib
     integer, allocatable :: jl(:)
     real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :)
-    real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum
+    real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum, lor, s
 
-    nf = ndim + 2      ! fields: P, q, v_1..v_ndim
+    if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro: nbf must be 0 or ndim"
+    nf = ndim + 2 + nbf  ! fields: P, q, v_1..v_ndim, b_1..b_nbf
+    ib = ndim + 2        ! column of b_d is ib + d
     ld = max_row(nloc, offsets)
     allocate (jl(ld), w(ld), r2l(ld), df(ldf, ld), p(nbx, ld), wp(nbx, ld))
     nfall = 0
@@ -458,6 +468,9 @@ contains
           vdotr = vdotr + df(2 + d, k)*p(1 + d, k)
         end do
         ! (v_i - v_j).(x_i - x_j) = (v_j - v_i).(x_j - x_i) = h_i * sum(dv*u)
+        do d = 1, nbf
+          df(ib + d, k) = b(d, j) - b(d, i)
+        end do
         dd = hi*vdotr/(r2l(k) + soft2)
         ! q_ij of an approaching pair, else 0: evaluated always and selected (no branch on the
         ! sign of dd, which is unpredictable; the value is the same)
@@ -488,6 +501,20 @@ contains
       end do
       drho(i) = -rho(i)*divv(i)
       de(i) = -(pres(i) + qbar)/rho(i)*divv(i)
+      divb(i) = 0.0_dp
+      if (nbf > 0) then            ! coef(1 + e, ib + d) = h_i d_e b_d, coef(1 + e, 2 + d) = h_i d_e v_d
+        do d = 1, ndim
+          lor = 0.0_dp
+          s = 0.0_dp
+          do e = 1, ndim
+            lor = lor + b(e, i)*(coef(1 + e, ib + d) - coef(1 + d, ib + e))
+            s = s + b(e, i)*coef(1 + e, 2 + d)
+          end do
+          acc(d, i) = acc(d, i) + lor/(4.0_dp*pi*hi*rho(i))
+          db(d, i) = s/hi - b(d, i)*divv(i)
+          divb(i) = divb(i) + coef(1 + d, ib + d)/hi
+        end do
+      end if
       if (kmin > 0) then
         snn(i) = sqrt(r2min)
         dv2 = 0.0_dp
@@ -580,30 +607,45 @@ contains
   !> symmetric neighbourhood G_jk = -(V_k/V_j)G_kj and the force is -V_k sum_j (P_k + P_j + q) G_kj,
   !> i.e. each pair's pressure raised by q as in the gradient form.  bop covers local particles
   !> and ghosts (ntot); the CSR list must be the symmetric one (r_kj < max(h_k, h_j) at least).
+  !> MHD (nbf = ndim; 0 for hydrodynamics): the stress -P I becomes -P I + M, with the Maxwell
+  !> stress M = (b b - |b|^2/2 I)/(4 pi) (Gaussian units), through the same adjoint:
+  !>   A_kj = V_k ((P_k + q_kj/2) G_kj - M_k G_kj),
+  !> so momentum is conserved pair by pair; the induction uses the same fitted gradient,
+  !>   db_k/dt = sum_j (b_k.G_kj)(v_j - v_k) - b_k div v_k,  divb_k = sum_j G_kj.(b_j - b_k),
+  !> and the heating keeps the pressure part of A only: the work of M goes to the magnetic
+  !> energy V b^2/(8 pi), whose rate from the induction is V_k M_k : grad v_k, so kinetic +
+  !> thermal + magnetic energy is conserved by the semi-discrete equations.
   subroutine gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                                    nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, vrel, &
-                                    nneigh)
-    integer, intent(in) :: ndim, ntot, nloc, order, nbo
+                                    nbf, b, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, db, &
+                                    divb, snn, vrel, nneigh)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
     real(dp), intent(in) :: wcut
-    real(dp), intent(in) :: bop(nbo, ndim, ntot)
+    real(dp), intent(in) :: bop(nbo, ndim, ntot), b(nbf, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
     real(dp), intent(in) :: alpha, beta, eps
     real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+    real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
     integer(i4), intent(out) :: nneigh(nloc)
     integer :: k, j, d, kmin
     integer(i8) :: kk
     real(dp) :: dx(3), dv(3), g(3), f(3), a(3), u(1, 3), r2, hk, hj, vdotr, dd, q, heat, div, r2min, &
-                vk, vj, ck, wk, wj
+                vk, vj, ck, wk, wj, bk(3), bb2k, bg, sdb(3), dvb
 
+    if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro_conservative: nbf must be 0 or ndim"
+    bk = 0.0_dp
     do k = 1, nloc
       hk = h(k)
       vk = mass(k)/rho(k)
       f = 0.0_dp
       heat = 0.0_dp
       div = 0.0_dp
+      sdb = 0.0_dp
+      dvb = 0.0_dp
+      if (nbf > 0) bk(1:ndim) = b(:, k)
+      bb2k = 0.5_dp*dot_product(bk(1:ndim), bk(1:ndim))
       r2min = huge(1.0_dp)
       kmin = 0
       nneigh(k) = 0
@@ -633,6 +675,12 @@ contains
           f(1:ndim) = f(1:ndim) - a(1:ndim)
           div = div + dot_product(g(1:ndim), dv(1:ndim))
           heat = heat - dot_product(a(1:ndim), dv(1:ndim))
+          if (nbf > 0) then                      ! - A_kj's magnetic part: + V_k M_k G_kj
+            bg = dot_product(bk(1:ndim), g(1:ndim))
+            f(1:ndim) = f(1:ndim) + vk*(bk(1:ndim)*bg - bb2k*g(1:ndim))/(4.0_dp*pi)
+            sdb(1:ndim) = sdb(1:ndim) + bg*dv(1:ndim)
+            dvb = dvb + dot_product(g(1:ndim), b(:, j) - b(:, k))
+          end if
           if (r2 > 0.0_dp) then
             nneigh(k) = nneigh(k) + 1
             if (r2 < r2min) then
@@ -650,12 +698,18 @@ contains
           dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
           q = merge(0.5_dp*(rho(k) + rho(j))*(-alpha*hj*ck*dd + beta*hj*hj*dd*dd), 0.0_dp, dd < 0.0_dp)
           f(1:ndim) = f(1:ndim) + (pres(j) + 0.5_dp*q)*vj*g(1:ndim)
+          if (nbf > 0) then                      ! A_jk's magnetic part: - V_j M_j G_jk
+            bg = dot_product(b(:, j), g(1:ndim))
+            f(1:ndim) = f(1:ndim) - vj*(b(:, j)*bg - 0.5_dp*dot_product(b(:, j), b(:, j))*g(1:ndim))/(4.0_dp*pi)
+          end if
         end if
       end do
       acc(:, k) = f(1:ndim)/mass(k)
       divv(k) = div
       drho(k) = -rho(k)*div
       de(k) = heat/mass(k)
+      divb(k) = dvb
+      if (nbf > 0) db(:, k) = sdb(1:ndim) - bk(1:ndim)*div
       if (kmin > 0) then
         snn(k) = sqrt(r2min)
         vrel(k) = sqrt(sum((vel(:, kmin) - vel(:, k))**2))

@@ -47,6 +47,7 @@ from gpmtree.parallel import Comm, get_comm
 from gpmtree.parallel.domain import Domain
 from gpmtree.parallel.reduce import exact_sum
 from gpmtree.particles import Field, Particles, Registry, core_fields
+from gpmtree.physics import select as select_physics
 from gpmtree.problems import get_problem
 from gpmtree.problems.base import Reducer, State
 from gpmtree.runstate import Counters, RunState, Timeline
@@ -82,7 +83,10 @@ class Simulation:
         self.problem = get_problem(scene["meta"]["problem"])
         sc, ph, sm, tm = scene["scheme"], scene["physics"], scene["smoothing"], scene["time"]
         self.scheme = make_scheme(sc["name"], sc["order"], sc["form"], sc["weight"])
-        self.phys = Physics(ph["gamma"], ph["alpha"], ph["beta"], ph["epsilon"])
+        self.physics = select_physics(scene)  # one module per kind (MHD, gravity), "none" when off
+        self.mhd = next(m for m in self.physics if m.kind == "mhd")
+        self.phys = Physics(ph["gamma"], ph["alpha"], ph["beta"], ph["epsilon"], mhd=self.mhd.active,
+                            tensile_correction=str(scene["mhd"]["tensile_correction"]))
         self.integrator = INTEGRATORS[tm["integrator"]]()
         dom = scene["domain"]
         self.ndim = int(dom["dim"])
@@ -91,8 +95,9 @@ class Simulation:
         self.periodic = np.asarray(dom["periodic"], dtype=bool)
         self.skin = float(sm["skin"])
         self.registry = Registry([*core_fields(self.scheme.evolves_density), *self.scheme.fields(self.ndim),
-                                  *extra_fields])
-        self.terms = core_terms(self.ndim, self.periodic)
+                                  *(f for m in self.physics for f in m.fields(self.ndim)), *extra_fields])
+        self.terms = core_terms(self.ndim, self.periodic) + [t for m in self.physics
+                                                              for t in m.terms(self.ndim, self.periodic)]
         self.records: list[State] = []
         self.nl: NeighbourList | None = None
         self.domain = Domain(self.comm, self.origin, self.box, self.periodic)
@@ -138,7 +143,9 @@ class Simulation:
     def rates(self) -> HydroRates:
         """The right-hand sides at the current state (views of the store's rate fields)."""
         p = self.p
-        return HydroRates(p.acc, p.drho if "drho" in self.registry else None, p.du, p.snn, p.vrel, p.nneigh)
+        return HydroRates(p.acc, p.drho if "drho" in self.registry else None, p.du, p.snn, p.vrel, p.nneigh,
+                          db=p.db if "db" in self.registry else None,
+                          divb=p.divb if "divb" in self.registry else None)
 
     # ---------------------------------------------------------------- set-up
     def _setup_particles(self) -> None:
@@ -156,6 +163,11 @@ class Simulation:
         ids = np.arange(start + 1, stop + 1, dtype=np.uint64)
         self._p = Particles.from_arrays(s.pos, s.vel, s.rho * s.vol, s.rho, s.u, h, ids, registry=self.registry)
         self._p.halo = self.domain
+        for m in self.physics:
+            try:
+                m.initial(self._p, s)
+            except ValueError as e:
+                raise InputError(f"{self.scene.path}: {e}") from None
         self.rs.ntotal = n
         self.rs.next_id = n + 1
         self.rs.volume0 = exact_sum(self.comm, s.vol)
@@ -272,10 +284,12 @@ class Simulation:
         w["halo_refresh"] += t1 - t0
         w["prepare"] += t2 - t1          # EOS (and SPH's density kernel)
         w["kernel"] += _time.perf_counter() - t2
-        for name in ("acc", "drho", "du", "snn", "vrel", "nneigh"):
+        for name in ("acc", "drho", "du", "snn", "vrel", "nneigh", "db", "divb"):
             a = getattr(r, name)
             if a is not None and name in self.registry:
                 p.set(name, a)
+        for m in self.physics:
+            m.add_rates(self)
         self.counters.evaluations += 1
         self.counters.fit_fallbacks += r.nfall
         self.counters.fit_failures += r.nfail
@@ -288,7 +302,13 @@ class Simulation:
         if tm["dt_fixed"] > 0.0:
             return float(tm["dt_fixed"])
         p, n = self.p, self.p.nloc
-        return cfl_timestep(tm["cfl_mode"], tm["cfl"], p.snn, p.vrel, p.cs[:n], p.vel[:, :n], self.comm)
+        speed = p.cs[:n]
+        for m in self.physics:  # signal speeds add in quadrature (MHD: sqrt(c_s^2 + v_A^2))
+            s = m.signal_speed(p)
+            if s is not None:
+                speed = np.sqrt(speed**2 + s**2)
+        dt = cfl_timestep(tm["cfl_mode"], tm["cfl"], p.snn, p.vrel, speed, p.vel[:, :n], self.comm)
+        return min([dt, *(m.timestep(self) for m in self.physics)])
 
     def step(self, dt: float, ticks: int | None = None) -> None:
         """Advance by dt, and the time line by ``ticks`` (default: dt in whole ticks)."""
@@ -368,8 +388,15 @@ class Simulation:
     def conserved(self) -> dict[str, float]:
         return totals(self.comm, self.p, self.terms)
 
+    def monitors(self) -> dict[str, float]:
+        """The physics modules' monitored figures now (collective), e.g. MHD's divb_mean/max."""
+        out: dict[str, float] = {}
+        for m in self.physics:
+            out.update(m.monitor(self))
+        return out
+
     def _record_series(self) -> None:
-        row = {"step": self.counters.steps, "t": self.t, **self.conserved()}
+        row = {"step": self.counters.steps, "t": self.t, **self.conserved(), **self.monitors()}
         if not self.rs.series or self.rs.series[-1]["step"] != row["step"]:
             self.rs.series.append(row)
 
@@ -422,6 +449,8 @@ class Simulation:
         fields = [f for f in self.registry if f.snapshot is not None]
         arrays = self._output_arrays([f.name for f in fields])
         for f in fields:
+            if f.snapshot == "MagneticField" and p.ndim < 3:  # (3, N) in any dimension
+                arrays[f.name] = np.vstack([arrays[f.name], np.zeros((3 - p.ndim, p.nloc))])
             if f.snapshot in _SNAPSHOT_ARGS:
                 named[_SNAPSHOT_ARGS[f.snapshot]] = arrays[f.name]
             else:
@@ -444,6 +473,9 @@ class Simulation:
         self.rs.output_errors.append({"t": rec.t, **self.problem.errors(self.scene, rec, rec.t, self.reducer)})
         self.write_snapshot(self.rs.nout)
         self._record_series()
+        mon = {k: self.rs.series[-1][k] for m in self.physics for k in m.MONITORS}
+        if mon:
+            self.log.info("t = %.6g: %s", self.t, ", ".join(f"{k} {v:.3e}" for k, v in mon.items()))
         self.rs.nout += 1
         self._write_series()
         self.counters.wall["output"] += _time.perf_counter() - t0
@@ -666,6 +698,7 @@ class Simulation:
             "errors": errors,
             "errors_at_outputs": list(self.rs.output_errors),
             "conservation": self.conservation_errors(),
+            "monitors": self._monitor_summary(),
             "conserved_totals": {"initial": dict(self.rs.conserved0), "final": self.conserved()},
             "steps": c.steps, "force_evaluations": c.evaluations, "rebuilds": c.rebuilds,
             "h_resets": c.h_resets, "fit_fallbacks": c.fit_fallbacks, "fit_failures": c.fit_failures,
@@ -681,6 +714,15 @@ class Simulation:
             "migrated_bytes": int(self.comm.allreduce_sum(float(self.domain.bytes_migrated))),
             "code_version": __version__,
         }
+
+    def _monitor_summary(self) -> dict[str, float]:
+        """The physics modules' monitored figures at the end and their maxima over the series."""
+        out: dict[str, float] = {}
+        now = self.monitors()
+        for k, v in now.items():
+            out[k] = v
+            out[k + "_max_over_run"] = max([v, *(r[k] for r in self.rs.series if k in r)])
+        return out
 
     def finish(self, metrics: dict) -> list[str]:
         """Write metrics.json, the conservation series and the problem's plot (rank 0).  The

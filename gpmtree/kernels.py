@@ -93,20 +93,33 @@ class HydroRates:
     nneigh: np.ndarray | None  # neighbours inside h_i (self excluded)
     nfall: int = 0
     nfail: int = 0
+    db: np.ndarray | None = None  # (ndim, nloc) d(b)/dt, MHD only
+    divb: np.ndarray | None = None  # (nloc,) the fitted div b, MHD only
+
+
+def _field(b: np.ndarray | None, ntot: int) -> np.ndarray:
+    """The magnetic field argument: b (nbf, ntot) checked, or an empty (0, ntot) one (hydro)."""
+    if b is None:
+        return np.zeros((0, ntot), order="F")
+    return check("b", b, F64)
 
 
 def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta, eps,
-              rcond_min: float = RCOND_MIN, weight: str = "gaussian") -> HydroRates:
-    """GPM hydrodynamics (eqs. 6, 8, 9, 14-17 of Maron & Howes 2003); see fortran/gpm.f90."""
+              rcond_min: float = RCOND_MIN, weight: str = "gaussian", b: np.ndarray | None = None) -> HydroRates:
+    """GPM (M)HD in the paper's gradient form (eqs. 6-9, 14-17 of Maron & Howes 2003); b (ndim,
+    ntot) in Gaussian units adds the Lorentz force and the induction (see fortran/gpm.f90)."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
                  ("cs", cs), ("h", h)):
         check(n, a, F64)
     check("offsets", offsets, I64)
     check("indices", indices, I32)
-    acc, drho, de, _divv, snn, vrel, nn, nfall, nfail = _k.gpm_hydro_api(
-        order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), offsets, indices, alpha, beta, eps,
+    bf = _field(b, pos.shape[1])
+    acc, drho, de, _divv, db, divb, snn, vrel, nn, nfall, nfail = _k.gpm_hydro_api(
+        order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bf, offsets, indices, alpha, beta, eps,
         rcond_min)
-    return HydroRates(acc, drho, de, snn, vrel, nn, int(nfall), int(nfail))
+    mhd = b is not None
+    return HydroRates(acc, drho, de, snn, vrel, nn, int(nfall), int(nfail), db if mhd else None,
+                      divb if mhd else None)
 
 
 def sph_density(pos, mass, h, offsets, indices) -> tuple[np.ndarray, np.ndarray]:
@@ -145,14 +158,17 @@ def gpm_operators(order, pos, mass, h, offsets, indices, rcond_min: float = RCON
 
 
 def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets, indices, alpha, beta,
-                           eps, weight: str = "gaussian") -> HydroRates:
-    """GPM hydrodynamics in conservative (adjoint) form over a symmetric list; bop (nb, ndim,
-    ntot) from gpm_operators with the ghosts' columns refreshed."""
+                           eps, weight: str = "gaussian", b: np.ndarray | None = None) -> HydroRates:
+    """GPM (M)HD in conservative (adjoint) form over a symmetric list; bop (nb, ndim, ntot) from
+    gpm_operators with the ghosts' columns refreshed; b (ndim, ntot) adds the Maxwell stress and
+    the induction."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
                  ("cs", cs), ("h", h), ("bop", bop)):
         check(n, a, F64)
     check("offsets", offsets, I64)
     check("indices", indices, I32)
-    acc, drho, de, _divv, snn, vrel, nn = _k.gpm_hydro_conservative_api(
-        order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bop, offsets, indices, alpha, beta, eps)
-    return HydroRates(acc, drho, de, snn, vrel, nn)
+    bf = _field(b, pos.shape[1])
+    acc, drho, de, _divv, db, divb, snn, vrel, nn = _k.gpm_hydro_conservative_api(
+        order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bop, bf, offsets, indices, alpha, beta, eps)
+    mhd = b is not None
+    return HydroRates(acc, drho, de, snn, vrel, nn, db=db if mhd else None, divb=divb if mhd else None)

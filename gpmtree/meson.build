@@ -1,7 +1,7 @@
 # Pure-Python part of the package (listed explicitly, as SciPy does).
 py.install_sources([
     '__init__.py', '__main__.py', 'bench.py', 'checks.py', 'cli.py', 'diagnostics.py', 'driver.py',
-    'errors.py', 'ghosts.py', 'gravity.py', 'ics.py', 'integrate.py', 'kernels.py', 'log.py',
+    'errors.py', 'ghosts.py', 'keys.py', 'gravity.py', 'ics.py', 'integrate.py', 'kernels.py', 'log.py',
     'neighbours.py', 'particles.py', 'runstate.py', 'scene.py', 'timestep.py', 'tree.py', 'units.py',
   ], subdir: 'gpmtree')
 py.install_sources(['analysis/__init__.py', 'analysis/charts.py', 'analysis/riemann.py',
@@ -14,8 +14,10 @@ py.install_sources(['io/__init__.py', 'io/checkpoint.py', 'io/rundir.py', 'io/sn
 py.install_sources(['parallel/__init__.py', 'parallel/comm.py', 'parallel/domain.py', 'parallel/reduce.py'],
   subdir: 'gpmtree/parallel')
 py.install_sources(['problems/__init__.py', 'problems/base.py', 'problems/soundwave.py',
-    'problems/sod.py', 'problems/steepening.py'],
+    'problems/sod.py', 'problems/steepening.py', 'problems/mhd_wave.py'],
   subdir: 'gpmtree/problems')
+py.install_sources(['physics/__init__.py', 'physics/base.py', 'physics/gravity.py', 'physics/mhd.py'],
+  subdir: 'gpmtree/physics')
 py.install_sources(['schemes/__init__.py', 'schemes/base.py', 'schemes/gpm.py', 'schemes/sph.py'],
   subdir: 'gpmtree/schemes')
 # The scene files travel with the package, so `gpmtree list/run` work from any folder.

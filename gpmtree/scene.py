@@ -6,8 +6,9 @@ plus a free ``[problem]`` section whose keys are declared by the problem module 
 (``section.key=value``), validates every key against its :class:`Key`, fills defaults, runs
 the cross-field checks and returns a frozen :class:`Scene`.
 
-Values the schema admits but the code cannot honour yet (:data:`UNAVAILABLE`: ``physics.mhd =
-true``, ``physics.gravity`` other than "none") are refused, never ignored.  The ``[checkpoint]``
+Values the schema admits but the code cannot honour yet (:data:`UNAVAILABLE`: the gravity
+models not yet registered in gpmtree.physics) are refused, never ignored; so is a key of a
+physics module's section (``[mhd]``, ``[gravity]``) when that physics is off.  The ``[checkpoint]``
 section sets the checkpoint cadence (steps, simulated time, wall-clock minutes; 0 = never) and
 how many are kept; the driver reads it.
 
@@ -34,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, TypeAlias
 
+from gpmtree import physics as _physics
 from gpmtree.errors import InputError
 
 __all__ = [
@@ -57,126 +59,21 @@ __all__ = [
 # --------------------------------------------------------------------------------------------
 
 
-class _Required:
-    """Type of the :data:`REQUIRED` sentinel (a mandatory key has no default)."""
+from gpmtree.keys import (  # noqa: E402 - re-exported: the schema's vocabulary
+    _SCALAR_TYPES,
+    LIST_BOOL,
+    LIST_FLOAT,
+    LIST_INT,
+    REQUIRED,
+    Key,
+    KeyType,
+    PerDim,
+    _num,
+)
 
-    _instance: _Required | None = None
-
-    def __new__(cls) -> _Required:
-        if cls._instance is None:
-            cls._instance = super().__new__(cls)
-        return cls._instance
-
-    def __repr__(self) -> str:
-        return "REQUIRED"
-
-    def __reduce__(self) -> str:
-        return "REQUIRED"
-
-
-REQUIRED: Final = _Required()
-"""Default of a mandatory key: leaving it out of the scene is an error."""
-
-
-@dataclass(frozen=True)
-class PerDim:
-    """Default of a ``length="dim"`` list: ``fill`` repeated ``domain.dim`` times."""
-
-    fill: object
-
-    def expand(self, dim: int) -> list[object]:
-        """The default list for a ``dim``-dimensional domain."""
-        return [self.fill] * dim
-
-
-_SCALAR_TYPES: Final = (float, int, bool, str)
 _TYPE_NAMES: Final = {float: "a float", int: "an integer", bool: "a boolean (true or false)",
                       str: "a string"}
 _TYPE_PLURALS: Final = {float: "floats", int: "integers", bool: "booleans", str: "strings"}
-
-KeyType: TypeAlias = "type | tuple[str, type]"
-
-
-@dataclass(frozen=True)
-class Key:
-    """Declaration of one scene key.
-
-    ``type`` is ``float``, ``int``, ``bool``, ``str`` or ``("list", T)`` for a list of ``T``
-    (one of the four scalar types).  ``default`` is the value used when the key is absent:
-    :data:`REQUIRED` for a mandatory key, ``None`` for "not given", a :class:`PerDim` for a
-    ``length="dim"`` list whose default depends on ``domain.dim``, or a plain value.
-    ``choices``, ``lo``/``hi`` (with ``lo_open``/``hi_open`` for strict bounds) constrain a
-    scalar or every entry of a list; ``length`` (an int, or ``"dim"`` for ``domain.dim``
-    entries) fixes the length of a list.
-    """
-
-    type: KeyType
-    default: object
-    doc: str
-    choices: tuple = ()
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    hi_open: bool = False
-    length: str | int | None = None
-
-    def __post_init__(self) -> None:
-        """Reject malformed declarations (a programming error, hence ``TypeError``)."""
-        elem = self.elem
-        if elem not in _SCALAR_TYPES:
-            raise TypeError(f"Key type must be float, int, bool, str or ('list', T): {self.type!r}")
-        if self.length is not None:
-            if not self.is_list:
-                raise TypeError("Key.length is only meaningful for a list type")
-            if self.length != "dim" and not (isinstance(self.length, int) and self.length >= 0):
-                raise TypeError(f"Key.length must be an int >= 0 or 'dim': {self.length!r}")
-        if (self.lo is not None or self.hi is not None) and elem not in (int, float):
-            raise TypeError("Key.lo/hi are only meaningful for int or float values")
-        if isinstance(self.default, PerDim) and self.length != "dim":
-            raise TypeError("a PerDim default needs length='dim'")
-        if not isinstance(self.choices, tuple):
-            raise TypeError("Key.choices must be a tuple")
-
-    @property
-    def is_list(self) -> bool:
-        """Whether the value is a list."""
-        return isinstance(self.type, tuple)
-
-    @property
-    def elem(self) -> type:
-        """The scalar type (of the value, or of each entry of a list)."""
-        if isinstance(self.type, tuple):
-            if len(self.type) != 2 or self.type[0] != "list":
-                raise TypeError(f"Key list type must be ('list', T): {self.type!r}")
-            return self.type[1]
-        return self.type
-
-    @property
-    def required(self) -> bool:
-        """Whether the key must be given."""
-        return self.default is REQUIRED
-
-    def range_text(self) -> str:
-        """The bounds in words, e.g. ``"> 0 and <= 1"`` ("" when unbounded)."""
-        parts = []
-        if self.lo is not None:
-            parts.append(f"{'>' if self.lo_open else '>='} {_num(self.lo)}")
-        if self.hi is not None:
-            parts.append(f"{'<' if self.hi_open else '<='} {_num(self.hi)}")
-        return " and ".join(parts)
-
-    def in_range(self, value: float) -> bool:
-        """Whether ``value`` lies within ``lo``/``hi``."""
-        if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
-            return False
-        if self.hi is not None and (value >= self.hi if self.hi_open else value > self.hi):
-            return False
-        return True
-
-
-LIST_FLOAT: Final = ("list", float)
-LIST_INT: Final = ("list", int)
-LIST_BOOL: Final = ("list", bool)
 
 PROBLEM_SECTION: Final = "problem"
 """The section whose keys are declared by the problem module (not in :data:`CORE_SCHEMA`)."""
@@ -260,11 +157,15 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
     },
 }
 
+# The sections owned by physics modules ([mhd], [gravity]: gpmtree.physics), after the core ones.
+CORE_SCHEMA.update(_physics.sections())
+
 #: Keys whose schema accepts values the code cannot honour yet: such a value is refused (never
 #: silently ignored) until the named issue lands.  ``dotted key -> (values refused, issue)``.
+#: The gravity models are those the schema names but gpmtree.physics has not registered.
 UNAVAILABLE: Final[dict[str, tuple[tuple[object, ...], str]]] = {
-    "physics.mhd": ((True,), "MHD"),
-    "physics.gravity": (("external", "self"), "Gravity and collapse"),
+    "physics.gravity": (tuple(c for c in CORE_SCHEMA["physics"]["gravity"].choices
+                              if c not in _physics.PHYSICS["gravity"]), "Gravity and collapse"),
 }
 
 #: ``output.prefix`` is a plain file-name stem: per-rank snapshots are ``<prefix>_NNN.R.hdf5``,
@@ -649,6 +550,26 @@ def _cross_checks(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
     _check_output_times(data["output"]["times"], data["time"]["t_end"], ctx)
     _check_prefix(data["output"]["prefix"], ctx)
     _check_unavailable(data, ctx)
+    _check_physics_sections(data, raw, ctx)
+
+
+def _check_physics_sections(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
+                            ctx: _Context) -> None:
+    """A key given in a physics module's section must belong to the implementation the scene
+    selects (a key of physics that is off would be ignored, so it is refused)."""
+    for kind, impls in _physics.PHYSICS.items():
+        choice = _physics.choice_of(kind, data["physics"])
+        cls = impls[choice]
+        for key in raw.get(cls.SECTION, {}) if cls.SECTION else ():
+            if key not in cls.SCHEMA:
+                dotted = f"{cls.SECTION}.{key}"
+                switch = "physics.mhd" if kind == "mhd" else f"physics.{kind}"
+                raise SceneError(f"{ctx.where(dotted, switch)}: {dotted} has no effect with {switch} = "
+                                 f"{_show(data['physics'][kind])}; leave it out or turn the physics on")
+    if data["physics"]["mhd"] and data["mhd"]["tensile_correction"] != "none" and data["scheme"]["name"] != "sph":
+        raise SceneError(f"{ctx.where('mhd.tensile_correction', 'scheme.name')}: mhd.tensile_correction = "
+                         f"{_show(data['mhd']['tensile_correction'])} is only meaningful with scheme.name = "
+                         f"'sph' (GPM's fitted gradients need no correction)")
 
 
 def _check_scheme(scheme: Mapping[str, Any], given: Mapping[str, Any], ctx: _Context) -> None:
@@ -722,11 +643,6 @@ def _suggest_anywhere(name: str) -> str:
     dotted = {key: f"{section}.{key}" for section, keys in CORE_SCHEMA.items() for key in keys}
     match = difflib.get_close_matches(name, list(dotted), n=1)
     return f" (did you mean {dotted[match[0]]!r}?)" if match else ""
-
-
-def _num(x: float) -> str:
-    """A bound for messages: ``1.0`` as ``1``, ``0.5`` as ``0.5``."""
-    return f"{x:g}"
 
 
 def _show(value: object) -> str:

@@ -32,23 +32,25 @@ subroutine gpm_fit_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nf, f, nnz, 
                       rcond_min, value, grad, lap, nfall, nfail)
 end subroutine gpm_fit_api
 
-subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nnz, offsets, indices, &
-                         alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
+subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
+                         indices, alpha, beta, eps, rcond_min, acc, drho, de, divv, db, divb, snn, vrel, nneigh, &
+                         nfall, nfail)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order
+  integer, intent(in) :: ndim, ntot, nloc, order, nbf
   integer(i8), intent(in) :: nnz
   real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
-  real(dp), intent(in) :: wcut
+  real(dp), intent(in) :: wcut, b(nbf, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps, rcond_min
   real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+  real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
   integer(i4), intent(out) :: nneigh(nloc)
   integer, intent(out) :: nfall, nfail
-  call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nnz, offsets, indices, &
-                 alpha, beta, eps, rcond_min, acc, drho, de, divv, snn, vrel, nneigh, nfall, nfail)
+  call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, indices, &
+                 alpha, beta, eps, rcond_min, acc, drho, de, divv, db, divb, snn, vrel, nneigh, nfall, nfail)
 end subroutine gpm_hydro_api
 
 subroutine sph_density_api(ndim, ntot, nloc, pos, mass, h, nnz, offsets, indices, rho, nneigh)
@@ -98,22 +100,24 @@ subroutine gpm_operators_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, o
 end subroutine gpm_operators_api
 
 subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                                      nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, &
-                                      vrel, nneigh)
+                                      nbf, b, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, db, &
+                                      divb, snn, vrel, nneigh)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro_conservative
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order, nbo
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf
   integer(i8), intent(in) :: nnz
   real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
-  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot)
+  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot), b(nbf, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps
   real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+  real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
   integer(i4), intent(out) :: nneigh(nloc)
   call gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                              nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
+                              nbf, b, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, db, divb, &
+                              snn, vrel, nneigh)
 end subroutine gpm_hydro_conservative_api
 
 ! The pre-issue-13 fits (module gpm_gpm_ref), callable only so that benchmarks/bench_fits.py and

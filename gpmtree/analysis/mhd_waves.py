@@ -308,7 +308,8 @@ def _scales(bg: Background) -> dict[str, float]:
     return sc
 
 
-def fit_sine(x: np.ndarray, q: np.ndarray, k: float, reduce: Sum = None) -> complex:
+def fit_sine(x: np.ndarray, q: np.ndarray, k: float, reduce: Sum = None,
+             sums: Callable[[list[np.ndarray]], np.ndarray] | None = None) -> complex:
     """Least-squares q ~ c + a sin(kx) + b cos(kx); returns the complex amplitude a - i b.
 
     A wave q_hat sin(kx - phi) has a = q_hat cos(phi), b = -q_hat sin(phi), hence the result
@@ -317,9 +318,13 @@ def fit_sine(x: np.ndarray, q: np.ndarray, k: float, reduce: Sum = None) -> comp
     ranks by `reduce`.
     """
     m = np.column_stack([np.sin(k * x), np.cos(k * x), np.ones_like(x)])
-    normal = np.concatenate([(m.T @ m).ravel(), m.T @ q])
-    if reduce is not None:
-        normal = np.asarray(reduce(normal))
+    if sums is not None:  # global sums of the per-particle products (e.g. reproducible ones)
+        normal = np.asarray(sums([m[:, i] * m[:, j] for i in range(3) for j in range(3)]
+                                 + [m[:, i] * q for i in range(3)]), dtype=float)
+    else:
+        normal = np.concatenate([(m.T @ m).ravel(), m.T @ q])
+        if reduce is not None:
+            normal = np.asarray(reduce(normal))
     coef = np.linalg.solve(normal[:9].reshape(3, 3), normal[9:])
     return complex(coef[0], -coef[1])
 
@@ -358,6 +363,7 @@ def measure(
     x0: float = 0.0,
     significant: float = 1.0e-3,
     reduce: Sum = None,
+    sums: Callable[[list[np.ndarray]], np.ndarray] | None = None,
 ) -> dict:
     """Phase speed and eigenvector ratios of a linear wave from particle data at time t > 0.
 
@@ -374,7 +380,8 @@ def measure(
     the dimensionless units of the module docstring; the error of a field is relative to its
     theoretical ratio where that is larger than `significant` times the eigenvector's norm and
     in units of the norm elsewhere; "quadrature" holds the out-of-phase parts (norm units).
-    `reduce`: a global sum over ranks (each rank passes its own particles), None in serial.
+    `reduce`: a global sum over ranks (each rank passes its own particles), None in serial;
+    `sums` instead: the global sums of a list of per-particle columns (fit_sine).
     """
     _mode(mode)
     if not t > 0.0:
@@ -390,13 +397,13 @@ def measure(
         raise ValueError(f"the {mode} mode's velocity lies in components absent from the data")
     e2 = float(e @ e)  # w = e.v has the amplitude e2 |dv|
     w = sum(ev[c] * fields[c] for c in vcomp)
-    zw = fit_sine(x, w, k, reduce)
+    zw = fit_sine(x, w, k, reduce, sums)
     if initial is not None:
         xi = np.asarray(initial["pos"], dtype=float)
         xi = xi[0] if xi.ndim == 2 else xi
         vi = np.atleast_2d(np.asarray(initial["vel"], dtype=float))
         wi = sum(ev[c] * vi[i] for i, c in enumerate(vcomp))
-        z0 = fit_sine(xi, wi, k, reduce)
+        z0 = fit_sine(xi, wi, k, reduce, sums)
     else:
         z0 = complex(np.exp(1j * k * x0)) * e2 * (np.nan if amplitude is None else amplitude)
     # phase lag grows as k u t: dphi = arg(zw) - arg(z0), nearest the theory's k u_th t
@@ -410,7 +417,7 @@ def measure(
     ratios, theory, err, quad = {}, {}, {}, {}
     norm = np.sqrt(sum((ev[f] / sc[f]) ** 2 for f in FIELDS))  # = |ev| in dimensionless units
     for f, q in fields.items():
-        z = fit_sine(x, q, k, reduce) / zw * e2  # the field's complex amplitude per unit |dv|
+        z = fit_sine(x, q, k, reduce, sums) / zw * e2  # the field's complex amplitude per unit |dv|
         ratios[f] = z.real / sc[f] * uf
         theory[f] = ev[f] / sc[f] * uf
         quad[f] = abs(z.imag / sc[f] * uf) / (norm * uf)

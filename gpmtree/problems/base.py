@@ -20,6 +20,8 @@ class Setup:
     rho: np.ndarray
     vel: np.ndarray
     u: np.ndarray
+    # fields of the physics modules by store name (e.g. "b": (ndim, N)), read by their initial()
+    fields: dict = field(default_factory=dict)
 
 
 @dataclass

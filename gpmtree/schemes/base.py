@@ -13,10 +13,14 @@ from gpmtree.particles import Field, Particles
 
 @dataclass(frozen=True)
 class Physics:
+    """What the schemes' kernels need of the scene's physics."""
+
     gamma: float
     alpha: float
     beta: float
     epsilon: float
+    mhd: bool = False  # the store has the field b; the rates include db and divb
+    tensile_correction: str = "none"  # reference SPMHD: "none" or "borve"
 
 
 @dataclass

@@ -1,13 +1,14 @@
 """Gradient Particle Hydrodynamics (Maron & Howes 2003 sec. 2.2, 3.1-3.2); fortran/gpm.f90.
 
-Two forms of the same fits (``scheme.form``):
+Two forms of the same fits (``scheme.form``), for hydrodynamics and, with ``physics.mhd``, MHD
+(the field's components are more right-hand sides of the same factorisation):
 
 * ``"gradient"`` (the paper's): dv/dt = -grad(P + q)/rho with the fitted gradient, density
   and energy from the fitted divergence.  Exact gradients on disordered particles; momentum
   and energy are conserved only to the accuracy of the fits.
 * ``"conservative"``: the same fitted divergence in the continuity and energy equations, and
-  the pressure force as its negative adjoint, pair by pair (gpm_hydro_conservative), so that
-  momentum and total energy are conserved to round-off.  It needs the gradient operators of
+  the pressure force (and the Maxwell stress) as its negative adjoint, pair by pair
+  (gpm_hydro_conservative), so that momentum and total energy are conserved to round-off.  It needs the gradient operators of
   the neighbours too: prepare() computes them for the local particles and refreshes the
   ghosts' copies (one more halo exchange per evaluation), and the list is the symmetric one.
 """
@@ -36,7 +37,7 @@ class GPM(Scheme):
     def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
         return kernels.gpm_hydro(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
                                  nl.offsets, nl.indices, phys.alpha, phys.beta, phys.epsilon,
-                                 weight=self.weight)
+                                 weight=self.weight, b=p.b if phys.mhd else None)
 
 
 class GPMConservative(GPM):
@@ -65,5 +66,5 @@ class GPMConservative(GPM):
     def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
         r = kernels.gpm_hydro_conservative(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
                                            self.operators(p), nl.offsets, nl.indices, phys.alpha, phys.beta,
-                                           phys.epsilon, weight=self.weight)
+                                           phys.epsilon, weight=self.weight, b=p.b if phys.mhd else None)
         return replace(r, nfall=self._nfall, nfail=self._nfail)

@@ -24,6 +24,20 @@ RTOL = 1e-11  # see the module docstring
 ALPHA, BETA, EPS = 0.5, 1.0, 0.1
 
 
+def hydro(order, pos, vel, mass, rho, pres, cs, h, wc, *rest):
+    """The fast gradient-form kernel without a field (MHD's nbf = 0), its outputs in the old
+    kernel's order (db, divb dropped)."""
+    out = _k.gpm_hydro_api(order, pos, vel, mass, rho, pres, cs, h, wc, np.zeros((0, pos.shape[1]), order="F"),
+                           *rest)
+    return out[:4] + out[6:]
+
+
+def conservative(order, pos, vel, mass, rho, pres, cs, h, wc, bop, *rest):
+    out = _k.gpm_hydro_conservative_api(order, pos, vel, mass, rho, pres, cs, h, wc, bop,
+                                        np.zeros((0, pos.shape[1]), order="F"), *rest)
+    return out[:4] + out[6:]
+
+
 def state(rng, ndim, order):
     n = {1: 80, 2: 500, 3: 1200}[ndim]
     pos = np.asfortranarray(rng.random((ndim, n)))
@@ -57,13 +71,13 @@ def test_fast_kernels_match_old(ndim, order, wname, rng):
     close(_k.gpm_fit_api(order, pos, mass, h, wc, fields, off, idx, rc),
           _k.gpm_fit_ref_api(order, pos, mass, h, wc, fields, off, idx, rc))
     args = (order, pos, vel, mass, rho, pres, cs, h, wc, off, idx, ALPHA, BETA, EPS, rc)
-    close(_k.gpm_hydro_api(*args), _k.gpm_hydro_ref_api(*args))
+    close(hydro(*args), _k.gpm_hydro_ref_api(*args))
     nb = kernels.nbasis(ndim, order)
     bop = _k.gpm_operators_api(order, pos, mass, h, wc, off, idx, rc, nb)
     close(bop, _k.gpm_operators_ref_api(order, pos, mass, h, wc, off, idx, rc, nb))
     sof, six = brute_csr(pos, h, mode="symmetric")
     cargs = (order, pos, vel, mass, rho, pres, cs, h, wc, bop[0], sof, six, ALPHA, BETA, EPS)
-    close(_k.gpm_hydro_conservative_api(*cargs), _k.gpm_hydro_conservative_ref_api(*cargs))
+    close(conservative(*cargs), _k.gpm_hydro_conservative_ref_api(*cargs))
 
 
 def test_outputs_do_not_depend_on_the_batch(rng):
@@ -72,9 +86,9 @@ def test_outputs_do_not_depend_on_the_batch(rng):
     pos, vel, mass, rho, pres, cs, h = state(rng, 3, 2)
     off, idx = brute_csr(pos, h)
     wc, rc = kernels.weight_cut("gaussian_c0"), kernels.RCOND_MIN
-    full = _k.gpm_hydro_api(2, pos, vel, mass, rho, pres, cs, h, wc, off, idx, ALPHA, BETA, EPS, rc)
+    full = hydro(2, pos, vel, mass, rho, pres, cs, h, wc, off, idx, ALPHA, BETA, EPS, rc)
     nq = 7
-    part = _k.gpm_hydro_api(2, pos, vel, mass, rho, pres, cs, h, wc, np.ascontiguousarray(off[:nq + 1]),
-                            np.ascontiguousarray(idx[:off[nq]]), ALPHA, BETA, EPS, rc)
+    part = hydro(2, pos, vel, mass, rho, pres, cs, h, wc, np.ascontiguousarray(off[:nq + 1]),
+                 np.ascontiguousarray(idx[:off[nq]]), ALPHA, BETA, EPS, rc)
     for a, b in zip(full[:7], part[:7]):
         assert np.array_equal(a[..., :nq], b)
