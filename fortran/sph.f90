@@ -11,6 +11,7 @@
 !> dissipation returns to the internal energy (B7 as printed omits it):
 !>   dv_i/dt = -sum_j m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) grad_i Wbar_ij
 !>   de_i/dt = 1/2 sum_j m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) (v_i - v_j).grad_i Wbar_ij
+!> sph_mhd_forces adds ideal SPMHD (Price & Monaghan 2005) on the same pairs and Wbar.
 module gpm_sph
   use gpm_kinds, only: dp, i4, i8
   use gpm_kernels, only: cubic_w, cubic_dw, cubic_sigma
@@ -112,8 +113,8 @@ contains
   ! SPMHD: the standard conservative smoothed particle MHD on the same pairs and kernel average
   ! ------------------------------------------------------------------------------------------
 
-  !> Ideal SPMHD (Price & Monaghan 2005, MNRAS 364, 384, "PM05"; Price 2012, JCP 231, 759,
-  !> sec. 5, "P12"; as in Phantom's force.F90) over the symmetric list, Gaussian units.
+  !> Ideal SPMHD (Price & Monaghan 2005, MNRAS 364, 384, "PM05"; Price 2012, JCP 231, 759, its
+  !> SPMHD part, "P12"; as in Phantom's src/main/force.F90) over the symmetric list, Gaussian units.
   !> b(ndim, ntot) is the magnetic field (as vel); grad_i Wbar_ij = g_ij (x_i - x_j), the same
   !> kernel average and pair set as sph_forces (r < max(H_i, H_j), coincident pairs skipped).
   !> Magnetic stress M = (b b^T - |b|^2/2 I)/(4 pi), total stress S = -P I + M.
@@ -122,12 +123,12 @@ contains
   !>   db_i/dt = -(1/rho_i) sum_j m_j [ v_ij (b_i . grad_i Wbar_ij) - b_i (v_ij . grad_i Wbar_ij) ]
   !>   divb_i  = -(1/rho_i) sum_j m_j (b_i - b_j) . grad_i Wbar_ij        (difference form)
   !>   de_i/dt: exactly sph_forces' (B7 with Pi_ij; the magnetic energy lives in b)
-  !> with v_ij = v_i - v_j.  The momentum sum is PM05 eq. (11) / P12 eq. (157) with the kernel
-  !> average in place of the two kernels W(h_i), W(h_j) (Omega = 1: fixed H).  The induction
-  !> equation is PM05 eq. (19) / P12 eq. (155), the "B" form: it equals Phantom's B/rho form
+  !> with v_ij = v_i - v_j.  The momentum sum is PM05's (and P12's) conservative stress form
+  !> with the kernel average in place of the two kernels W(h_i), W(h_j) (no grad-h terms:
+  !> fixed H).  The induction equation is their "B" form; it equals Phantom's B/rho form
   !> d(b/rho)/dt = -(1/rho^2) sum_j m_j v_ij (b_i . grad W) combined with the continuity sum
   !> d rho_i/dt = sum_j m_j v_ij . grad_i Wbar_ij.  The optional source-term subtraction is Borve,
-  !> Omang & Trulsen (2001), ApJ 561, 82, in Phantom's form (fsum -= B_i divBsymm, there blended in
+  !> Omang & Trulsen (2001, ApJ 561, 82), in Phantom's form (fsum -= B_i divBsymm, there blended in
   !> by plasma beta; here a switch): it removes the b (div b)/rho part of the magnetic force, so the
   !> force of a uniform b is that of the isotropic pressure |b|^2/(8 pi) alone (no tension along b,
   !> hence no tensile clumping), at the price of exact momentum and energy conservation.
