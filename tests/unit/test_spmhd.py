@@ -292,3 +292,13 @@ def test_induction_with_a_linear_velocity(rng, ndim):
     assert np.max(np.abs(r.db[:, inner] - c * exact)) < 1e-12 * dscale   # parallel to A b - b tr A
     assert np.max(np.abs(c - 1.0)) < 3e-2
     assert not np.any(r.divb)                      # uniform b: every b_i - b_j is 0
+
+
+def test_facade_refuses_arrays_that_would_be_copied(rng):
+    # kernels.check at the boundary: a C-ordered or float32 b, or a b not shaped like vel, is
+    # refused before f2py could copy it silently
+    f, off, idx, _ = periodic_state(rng, 2, 60)
+    for bad, err in ((np.ascontiguousarray(f["b"]), TypeError), (f["b"].astype(np.float32), TypeError),
+                     (np.asfortranarray(f["b"][:, :-1]), ValueError)):
+        with pytest.raises(err, match="b:"):
+            mhd({**f, "b": bad}, off, idx)
