@@ -298,7 +298,8 @@ def test_facade_refuses_arrays_that_would_be_copied(rng):
     # kernels.check at the boundary: a C-ordered or float32 b, or a b not shaped like vel, is
     # refused before f2py could copy it silently
     f, off, idx, _ = periodic_state(rng, 2, 60)
-    for bad, err in ((np.ascontiguousarray(f["b"]), TypeError), (f["b"].astype(np.float32), TypeError),
-                     (np.asfortranarray(f["b"][:, :-1]), ValueError)):
+    bads = ((np.ascontiguousarray(f["b"]), TypeError), (f["b"].astype(np.float32), TypeError),
+            (np.asfortranarray(f["b"][:, :-1]), ValueError))
+    for bad, err in bads:
         with pytest.raises(err, match="b:"):
             mhd({**f, "b": bad}, off, idx)
