@@ -351,14 +351,17 @@ def setup_defect(s: Any, offset: int = 0) -> str | None:
 def first_bad_initial(problem: Any, scene: Scene, start: int, stop: int) -> str | None:
     """The first defect of particles [start, stop) of the problem's initial state, generated
     in chunks of :data:`IC_CHUNK` (see :func:`setup_defect`)."""
+    from gpmtree.physics import select
+
+    modules = select(scene)
     for a in range(start, stop, IC_CHUNK):
         b = min(stop, a + IC_CHUNK)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")     # the defect is reported below, in one line
             s = problem.initial_conditions(scene, a, b)
-        bad = setup_defect(s, a)
-        if bad is not None:
-            return bad
+        for bad in (setup_defect(s, a), *(m.setup_defect(s, a) for m in modules)):
+            if bad is not None:
+                return bad
     return None
 
 

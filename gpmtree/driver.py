@@ -715,14 +715,11 @@ class Simulation:
             "code_version": __version__,
         }
 
-    def _monitor_summary(self) -> dict[str, float]:
+    def _monitor_summary(self) -> dict[str, dict[str, float]]:
         """The physics modules' monitored figures at the end and their maxima over the series."""
-        out: dict[str, float] = {}
         now = self.monitors()
-        for k, v in now.items():
-            out[k] = v
-            out[k + "_max_over_run"] = max([v, *(r[k] for r in self.rs.series if k in r)])
-        return out
+        return {"final": now, "max_over_run": {k: max([v, *(r[k] for r in self.rs.series if k in r)])
+                                               for k, v in now.items()}}
 
     def finish(self, metrics: dict) -> list[str]:
         """Write metrics.json, the conservation series and the problem's plot (rank 0).  The

@@ -229,10 +229,11 @@ class Scene:
         lines = [f"# gpmtree effective scene, from {source}"]
         if self.overrides:
             lines.append("# overrides: " + " ".join(_one_line(o) for o in self.overrides))
+        acting = _acting_physics_keys(self.data)
         for section, values in self.data.items():
             lines += ["", f"[{_toml_key(section)}]"]
             lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in values.items()
-                      if v is not None]
+                      if v is not None and (section not in acting or k in acting[section])]
         return "\n".join(lines) + "\n"
 
 
@@ -551,6 +552,17 @@ def _cross_checks(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
     _check_prefix(data["output"]["prefix"], ctx)
     _check_unavailable(data, ctx)
     _check_physics_sections(data, raw, ctx)
+
+
+def _acting_physics_keys(data: Mapping[str, Mapping[str, Any]]) -> dict[str, Mapping[str, Key]]:
+    """Per physics section, the keys of the implementation the scene selects (the others keep
+    their defaults and are not written by :meth:`Scene.to_toml`)."""
+    out: dict[str, Mapping[str, Key]] = {}
+    for kind, impls in _physics.PHYSICS.items():
+        cls = impls[_physics.choice_of(kind, data["physics"])]
+        if cls.SECTION:
+            out[cls.SECTION] = cls.SCHEMA
+    return out
 
 
 def _check_physics_sections(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],

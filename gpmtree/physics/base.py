@@ -57,6 +57,10 @@ class PhysicsModule:
     def initial(self, p: "Particles", setup: "Setup") -> None:
         """Set this physics' fields of the local particles from the problem's set-up."""
 
+    def setup_defect(self, setup: "Setup", offset: int = 0) -> str | None:
+        """What this physics finds wrong with a problem's set-up (the pre-run checks), or None."""
+        return None
+
     def signal_speed(self, p: "Particles") -> np.ndarray | None:
         """A speed (per local particle) that adds in quadrature to the sound speed in the CFL
         condition (the Alfven speed for MHD), or None."""

@@ -71,6 +71,15 @@ class IdealMHD(PhysicsModule):
             raise ValueError("physics.mhd = true, but the problem sets no magnetic field")
         p.set("b", np.asarray(b, dtype=np.float64).reshape(p.ndim, -1))
 
+    def setup_defect(self, setup: "Setup", offset: int = 0) -> str | None:
+        b = setup.fields.get("b")
+        if b is None:
+            return "physics.mhd = true, but the problem sets no magnetic field"
+        bad = ~np.all(np.isfinite(np.asarray(b, dtype=float).reshape(setup.pos.shape[0], -1)), axis=0)
+        if np.any(bad):
+            return f"magnetic field not finite at particle {offset + int(np.argmax(bad)) + 1}"
+        return None
+
     def signal_speed(self, p: "Particles") -> np.ndarray:
         n = p.nloc
         return np.sqrt(np.sum(p.b[:, :n] ** 2, axis=0) / (FOUR_PI * p.rho[:n]))

@@ -30,6 +30,11 @@ CASES = {
     # conservative GPM (symmetric lists, operators exchanged with the ghosts), adaptive h
     "sod_conservative": ("hydro/sod_2d_conservative.toml", "particles.n=[200,5]", "time.dt_fixed=2e-4",
                          "time.t_end=0.1", "output.times=[]"),
+    # ideal MHD, gradient form: the field in the fits, the halo and the snapshot
+    "mhd_wave": ("mhd/linear_wave.toml", "time.dt_fixed=1e-3", "time.t_end=0.05", "output.times=[]"),
+    # ideal MHD, conservative form on pseudo-random particles (Maxwell stress through the adjoint)
+    "mhd_vortex_conservative": ("mhd/vortex.toml", "scheme.form=conservative", "time.dt_fixed=2e-3",
+                                "time.t_end=0.1", "output.times=[]"),
     # reference SPH (summed density, symmetric lists) on random particles, variable h
     "sph": ("hydro/fig6_sph.toml", "particles.n=[12,12,12]", "time.integrator=kdk", "time.dt_fixed=1e-3",
             "time.t_end=0.05", "output.times=[]"),
@@ -60,10 +65,13 @@ def test_two_ranks_agree_with_one(case, tmp_path):
     a, oa = final_snapshot(tmp_path / "serial")
     b, ob = final_snapshot(tmp_path / "two")
     assert np.array_equal(a.ids[oa], b.ids[ob])
-    for f in FIELDS:   # bit for bit: sums ordered by particle ID, reproducible reductions
+    fields = FIELDS + (("bfield",) if a.bfield is not None else ())
+    assert (a.bfield is None) == (b.bfield is None)
+    for f in fields:   # bit for bit: sums ordered by particle ID, reproducible reductions
         x, y = getattr(a, f)[..., oa], getattr(b, f)[..., ob]
         assert np.array_equal(x, y), (f, float(np.max(np.abs(x - y))))
     assert m1["conservation"] == m2["conservation"]
+    assert m1["monitors"] == m2["monitors"] and m1["errors"] == m2["errors"]
 
 
 def test_one_rank_under_mpirun_is_bit_identical(tmp_path):

@@ -134,8 +134,10 @@ CASES: dict[str, tuple[object, tuple[str, ...], tuple[str, ...]]] = {
     "prefix-parent": (scene_text({"output.prefix": '"../x"'}), (), ("output.prefix = '../x'", "plain file-name")),
     "prefix-absolute": (scene_text({"output.prefix": '"/tmp/x"'}), (), ("output.prefix = '/tmp/x'",)),
     "prefix-dot": (C(), ("--set", "output.prefix=a.b"), ("--set output.prefix=a.b", "'.'")),
-    # -- accepted by the schema, not implemented: refused (2)
-    "mhd": (scene_text({"physics.mhd": "true"}), (), ("physics.mhd = true", "not available yet")),
+    # -- accepted by the schema, not implemented, or without effect: refused (3)
+    "mhd-key-while-off": (scene_text({"mhd.tensile_correction": '"borve"'}), (),
+                          ("mhd.tensile_correction", "no effect with physics.mhd = false")),
+    "mhd-without-field": (scene_text({"physics.mhd": "true"}), (), ("physics.mhd = true", "sets no magnetic field", "initial state")),
     "gravity-self": (scene_text({"physics.gravity": '"self"'}), (), ("physics.gravity = 'self'", "not available yet")),
     # -- neighbours (6)
     "too-few-neighbours-order-2": (scene_text({"scheme.order": "2", "smoothing.h": "0.07"}), (),

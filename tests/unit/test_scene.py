@@ -525,14 +525,38 @@ def test_checkpoint_errors(item: str, expected: str):
     assert error_of(MINIMAL, [item]) == f"--set {item}: {expected}"
 
 
-@pytest.mark.parametrize(("item", "value"), [
-    ("physics.mhd=true", "true"), ("physics.gravity=self", "'self'"), ("physics.gravity=external", "'external'"),
-])
-def test_unavailable_physics_is_refused(item: str, value: str):
-    key = item.split("=")[0]
+def _unregistered_gravity() -> list[str]:
+    from gpmtree.physics import PHYSICS
+    from gpmtree.scene import CORE_SCHEMA
+
+    return [c for c in CORE_SCHEMA["physics"]["gravity"].choices if c not in PHYSICS["gravity"]]
+
+
+@pytest.mark.parametrize("model", _unregistered_gravity() or [pytest.param("-", marks=pytest.mark.skip)])
+def test_unavailable_physics_is_refused(model: str):
+    item = f"physics.gravity={model}"
     message = error_of(MINIMAL, [item])
-    assert message.startswith(f"--set {item}: {key} = {value} is not available yet (issue '")
-    assert load_text(MINIMAL, PATH, [f"{key}={'false' if key == 'physics.mhd' else 'none'}"])
+    assert message.startswith(f"--set {item}: physics.gravity = '{model}' is not available yet (issue '")
+    assert load_text(MINIMAL, PATH, ["physics.gravity=none"])
+
+
+def test_mhd_is_available_and_owns_its_section():
+    scene = load_text(MINIMAL, PATH, ["physics.mhd=true"])
+    assert scene.get("physics.mhd") is True and scene.get("mhd.tensile_correction") == "none"
+
+
+@pytest.mark.parametrize(("items", "expected"), [
+    (["mhd.tensile_correction=borve"],
+     "--set mhd.tensile_correction=borve: mhd.tensile_correction has no effect with physics.mhd = false"),
+    (["physics.mhd=true", "mhd.tensile_correction=borve"],
+     "--set mhd.tensile_correction=borve: mhd.tensile_correction = 'borve' is only meaningful with "
+     "scheme.name = 'sph'"),
+    (["physics.mhd=true", "mhd.tensile_corection=borve"],
+     "--set mhd.tensile_corection=borve: unknown key 'mhd.tensile_corection' (did you mean "
+     "'mhd.tensile_correction'?)"),
+])
+def test_physics_section_keys_must_act(items, expected):
+    assert error_of(MINIMAL, items).startswith(expected)
 
 
 @pytest.mark.parametrize("prefix", ["../x", "/tmp/x", "sub/x", "a.b", "..", "", "a b", "x\\y"])

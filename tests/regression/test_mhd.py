@@ -1,0 +1,73 @@
+"""MHD scenes of runs/mhd/ at reduced cost, against their exact answers (issue "MHD").
+
+* linear waves (sec. 4.2, figs. 7-9; 32 x 5 x 5 lattice, order 2, kdk): phase speed within 2 %
+  of the eigenmode's and eigenvector ratios within 5 % (the issue's targets) for each family;
+  the Alfven wave at 0 degrees moves only v_z, b_z, as the eigenmode;
+* a snapshot carries the field as /PartType0/MagneticField (N, 3), so the wave can be checked
+  from the file alone;
+* a uniform field at rest on pseudo-random particles stays exactly at rest in the gradient
+  form (every fitted difference is zero), the property SPMHD lacks (sec. 2.1);
+* the magnetized vortex (sec. 4.3) winds the field as the exact kinematic solution.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import run_scene
+
+from gpmtree.analysis import mhd_waves as mw
+from gpmtree.io.snapshot import read_snapshot
+
+WAVE = "mhd/linear_wave.toml"
+
+
+@pytest.mark.parametrize(("mode", "angle"), [("fast", 45.0), ("slow", 45.0), ("alfven", 30.0)])
+def test_linear_wave_speed_and_eigenvector(mode, angle):
+    _, m = run_scene(WAVE, f"problem.mode={mode}", f"problem.angle={angle}", "time.t_end=0.25",
+                     "output.times=[]", "output.plots=false")
+    e = m["errors"]
+    # the targets of the issue (2 % speed, 5 % ratios); measured here: -0.6 % and < 0.3 %
+    # (u_rel is the relative speed error after 0.25, i.e. 0.3-1.1 radians of phase)
+    assert abs(e["u_rel"]) < 0.02, e
+    assert e["ratio_err_max"] < 0.05, e
+    # the wave neither grows nor loses more than the artificial viscosity's share: alpha = 0.05,
+    # beta = 0.1 damp a 0.1 % wave by < 1 % over a quarter period here (measured 0.2 %)
+    assert -0.01 < e["amplitude_rel"] < 1e-3, e
+    # the divergence stays at round-off on the lattice (measured 1e-15)
+    assert m["monitors"]["max_over_run"]["divb_max"] < 1e-10
+
+
+def test_alfven_wave_is_transverse_and_in_the_snapshot(tmp_path):
+    sim, m = run_scene(WAVE, "problem.mode=alfven", "problem.angle=0", "time.t_end=0.1", "output.times=[]",
+                       "output.plots=false", out=tmp_path)
+    s = read_snapshot(tmp_path / "snap_001.hdf5")
+    assert s.bfield is not None and s.bfield.shape == (3, s.ids.size)
+    ref = mw.wave_state("alfven", mw.Background(1.0, 2.0, 0.0), s.pos, s.time, amplitude=1e-3,
+                        wavelength=1.0, gamma=5.0 / 3.0)
+    # only v_z and b_z carry the wave: b_x = b0 and b_y = 0 to round-off; v_x is driven at second
+    # order in the amplitude A = 1e-3 by the magnetic pressure db_z^2/8pi (measured 8e-8 = 0.08 A^2)
+    assert np.max(np.abs(s.vel[:2])) < 1.0 * 1e-3**2 and np.max(np.abs(s.bfield[1])) < 1e-12
+    assert np.allclose(s.bfield[0], ref["b"][0], rtol=0, atol=1e-12)
+    # the file's field is the eigenmode to the wave's own accuracy (0.6 % phase error over
+    # 0.1: 0.2 % of the amplitude of db_z, 7.1e-3; 3 % bounds it with margin)
+    db = s.bfield[2] - ref["b"][2]
+    assert np.max(np.abs(db)) < 0.03 * np.max(np.abs(ref["b"][2]))
+
+
+def test_uniform_field_stays_at_rest_in_the_gradient_form():
+    _, m = run_scene("mhd/uniform_field.toml", "time.t_end=0.5", "output.times=[]", "output.plots=false")
+    e = m["errors"]
+    assert e["db_max"] == 0.0 and e["v_rms"] == 0.0, e
+
+
+def test_vortex_winds_the_field_as_the_kinematic_solution():
+    # 32^2 pseudo-random particles as in fig. 10, a tenth of a turn of the core; no artificial
+    # viscosity: with the paper's alpha = 0.05 the shear flow loses 11 % of its kinetic energy
+    # per unit time to q (see the README), which is not what this test is about
+    _, m = run_scene("mhd/vortex.toml", "time.t_end=0.6", "output.times=[]", "output.plots=false",
+                     "physics.alpha=0", "physics.beta=0")
+    e = m["errors"]
+    # measured: b error rms 0.04 b0 (the exact field's rms is ~1.1 b0 here), energy 0.999
+    assert e["b_err_rms"] < 0.1, e
+    assert e["kinetic_energy_left"] > 0.99 and abs(e["angular_momentum_left"] - 1.0) < 2e-3, e
