@@ -191,19 +191,26 @@ class Simulation:
         return ((k + 1) * vol / unit_ball) ** (1.0 / d)
 
     def _smooth_initial(self, fsm: float) -> None:
-        """q_sm = q + f_sm (qbar - q), qbar the first-order GPM average (sec. 5), for rho, P, v."""
+        """q_sm = q + f_sm (qbar - q), qbar the first-order GPM average (sec. 5), for rho, P, v
+        (and b with MHD)."""
         p, g, n = self.p, self.phys.gamma, self.p.nloc
-        p.refresh_ghosts(("pos", "vel", "rho", "u", "mass", "h"))
-        fields = np.asfortranarray(np.vstack([p.rho, (g - 1.0) * p.rho * p.u, p.vel]))
+        mhd = "b" in self.registry
+        names = ("pos", "vel", "rho", "u", "mass", "h") + (("b",) if mhd else ())
+        p.refresh_ghosts(names)
+        rows = [p.rho, (g - 1.0) * p.rho * p.u, p.vel] + ([p.b] if mhd else [])
+        fields = np.asfortranarray(np.vstack(rows))
         fit = kernels.gpm_fit(1, p.pos, p.mass, p.h, fields, self.nl.offsets, self.nl.indices,
                               weight=self.scene["scheme"]["weight"])
         new = fields[:, :n] + fsm * (fit.value - fields[:, :n])
+        d = p.ndim
         p.rho[:n] = new[0]
         p.u[:n] = new[1] / ((g - 1.0) * new[0])
-        p.vel[:, :n] = new[2:]
+        p.vel[:, :n] = new[2:2 + d]
+        if mhd:
+            p.b[:, :n] = new[2 + d:2 + 2 * d]
         # keep the particle masses consistent with the smoothed densities
         p.mass[:n] = p.rho[:n] * (p.mass[:n] / fields[0, :n])
-        p.refresh_ghosts(("pos", "vel", "rho", "u", "mass"))
+        p.refresh_ghosts(tuple(x for x in names if x != "h"))
 
     # ---------------------------------------------------------------- tree rebuild
     def _make_ghosts(self, reach: float | None = None) -> float:

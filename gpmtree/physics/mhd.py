@@ -45,8 +45,9 @@ class IdealMHD(PhysicsModule):
     choice: ClassVar[str] = "ideal"
     SECTION: ClassVar[str] = "mhd"
     SCHEMA: ClassVar[dict[str, Key]] = {
-        "tensile_correction": Key(str, "none", "reference SPMHD only: the Borve et al. (2001) "
-                                  "correction that removes the force of a uniform field",
+        "tensile_correction": Key(str, "none", "reference SPMHD only: 'borve' subtracts b (div b)/rho "
+                                  "(Borve et al. 2001): a uniform field's tension becomes an isotropic "
+                                  "pressure (no tensile clumping); breaks exact conservation",
                                   choices=("none", "borve")),
     }
     MONITORS: ClassVar[tuple[str, ...]] = ("divb_mean", "divb_max")
