@@ -424,22 +424,27 @@ contains
   !> gradients at particle i (eqs. 6-7, 17; (curl b) x b = (b.grad) b - grad(b^2/2)):
   !>   dv_d/dt += sum_e b_e (d_e b_d - d_d b_e)/(4 pi rho_i),
   !>   db_d/dt  = sum_e b_e d_e v_d - b_d div v,   divb = sum_d d_d b_d.
+  !> Explicit viscosity and resistivity (sec. 3.2.2; nu, eta >= 0, used at order >= 2 only, where
+  !> the fit has second derivatives): dv/dt += nu lap v, db/dt += eta lap b, with the heating that
+  !> keeps the total energy, de/dt += nu |grad v|^2 + eta |grad b|^2/(4 pi rho) (the dissipation
+  !> rates of the two terms in a periodic box: int v.lap v = -int |grad v|^2).
   subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
-                       indices, alpha, beta, eps, rcond_min, acc, drho, de, divv, db, divb, snn, vrel, nneigh, &
-                       nfall, nfail)
+                       indices, alpha, beta, eps, rcond_min, nu, eta, acc, drho, de, divv, db, divb, snn, vrel, &
+                       nneigh, nfall, nfail)
     integer, intent(in) :: ndim, ntot, nloc, order, nbf
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
     real(dp), intent(in) :: wcut, b(nbf, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
-    real(dp), intent(in) :: alpha, beta, eps, rcond_min
+    real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta
     real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
     real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
     integer(i4), intent(out) :: nneigh(nloc)
     integer, intent(out) :: nfall, nfail
     integer, parameter :: ldf = 3 + 2 + 3
-    integer :: ld, i, j, nn, k, d, e, uo, nf, kmin, ib
+    integer :: ld, i, j, nn, k, d, e, uo, nf, kmin, ib, nb1
+    logical :: dissipate
     integer, allocatable :: jl(:)
     real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :)
     real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum, lor, s
@@ -447,6 +452,8 @@ contains
     if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro: nbf must be 0 or ndim"
     nf = ndim + 2 + nbf  ! fields: P, q, v_1..v_ndim, b_1..b_nbf
     ib = ndim + 2        ! column of b_d is ib + d
+    nb1 = ndim + 1       ! the squares' coefficients c_dd are nb1 + d (see basis_point)
+    dissipate = order >= 2 .and. (nu > 0.0_dp .or. eta > 0.0_dp)
     ld = max_row(nloc, offsets)
     allocate (jl(ld), w(ld), r2l(ld), df(ldf, ld), p(nbx, ld), wp(nbx, ld))
     nfall = 0
@@ -513,6 +520,16 @@ contains
           acc(d, i) = acc(d, i) + lor/(4.0_dp*pi*hi*rho(i))
           db(d, i) = s/hi - b(d, i)*divv(i)
           divb(i) = divb(i) + coef(1 + d, ib + d)/hi
+        end do
+      end if
+      if (dissipate .and. uo >= 2) then  ! lap f = 2 sum_d c_dd / h^2, |grad f|^2 = sum_e c_(1+e)^2 / h^2
+        do d = 1, ndim
+          acc(d, i) = acc(d, i) + nu*2.0_dp*sum(coef(nb1 + 1:nb1 + ndim, 2 + d))/(hi*hi)
+          de(i) = de(i) + nu*sum(coef(2:1 + ndim, 2 + d)**2)/(hi*hi)
+        end do
+        do d = 1, nbf
+          db(d, i) = db(d, i) + eta*2.0_dp*sum(coef(nb1 + 1:nb1 + ndim, ib + d))/(hi*hi)
+          de(i) = de(i) + eta*sum(coef(2:1 + ndim, ib + d)**2)/(4.0_dp*pi*rho(i)*hi*hi)
         end do
       end if
       if (kmin > 0) then

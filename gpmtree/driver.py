@@ -85,8 +85,10 @@ class Simulation:
         self.scheme = make_scheme(sc["name"], sc["order"], sc["form"], sc["weight"])
         self.physics = select_physics(scene)  # one module per kind (MHD, gravity), "none" when off
         self.mhd = next(m for m in self.physics if m.kind == "mhd")
+        ds = scene["dissipation"] if ph["dissipation"] == "explicit" else {"viscosity": 0.0, "resistivity": 0.0}
         self.phys = Physics(ph["gamma"], ph["alpha"], ph["beta"], ph["epsilon"], mhd=self.mhd.active,
-                            tensile_correction=str(scene["mhd"]["tensile_correction"]))
+                            tensile_correction=str(scene["mhd"]["tensile_correction"]),
+                            nu=float(ds["viscosity"]), eta=float(ds["resistivity"]))
         self.integrator = INTEGRATORS[tm["integrator"]]()
         dom = scene["domain"]
         self.ndim = int(dom["dim"])

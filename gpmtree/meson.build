@@ -14,9 +14,9 @@ py.install_sources(['io/__init__.py', 'io/checkpoint.py', 'io/rundir.py', 'io/sn
 py.install_sources(['parallel/__init__.py', 'parallel/comm.py', 'parallel/domain.py', 'parallel/reduce.py'],
   subdir: 'gpmtree/parallel')
 py.install_sources(['problems/__init__.py', 'problems/base.py', 'problems/soundwave.py',
-    'problems/sod.py', 'problems/steepening.py', 'problems/mhd_wave.py', 'problems/mhd_uniform.py', 'problems/mhd_vortex.py', 'problems/brio_wu.py'],
+    'problems/sod.py', 'problems/steepening.py', 'problems/mhd_wave.py', 'problems/mhd_uniform.py', 'problems/mhd_vortex.py', 'problems/brio_wu.py', 'problems/orszag_tang.py', 'problems/diffusion.py'],
   subdir: 'gpmtree/problems')
-py.install_sources(['physics/__init__.py', 'physics/base.py', 'physics/gravity.py', 'physics/mhd.py'],
+py.install_sources(['physics/__init__.py', 'physics/base.py', 'physics/dissipation.py', 'physics/gravity.py', 'physics/mhd.py'],
   subdir: 'gpmtree/physics')
 py.install_sources(['schemes/__init__.py', 'schemes/base.py', 'schemes/gpm.py', 'schemes/sph.py'],
   subdir: 'gpmtree/schemes')

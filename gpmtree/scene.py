@@ -127,6 +127,8 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
         "gamma": Key(float, 5.0 / 3.0, "adiabatic index", lo=1.0, lo_open=True),
         "mhd": Key(bool, False, "evolve the magnetic field"),
         "gravity": Key(str, "none", "gravity model", choices=("none", "external", "self")),
+        "dissipation": Key(str, "none", "explicit viscosity and resistivity ([dissipation], sec. 3.2.2)",
+                           choices=("none", "explicit")),
         "alpha": Key(float, 0.05, "artificial viscosity coefficient alpha", lo=0.0),
         "beta": Key(float, 0.1, "artificial viscosity coefficient beta", lo=0.0),
         "epsilon": Key(float, 0.1, "softening length (in units of h)", lo=0.0, lo_open=True),
@@ -578,6 +580,9 @@ def _check_physics_sections(data: Mapping[str, Mapping[str, Any]], raw: Mapping[
                 switch = "physics.mhd" if kind == "mhd" else f"physics.{kind}"
                 raise SceneError(f"{ctx.where(dotted, switch)}: {dotted} has no effect with {switch} = "
                                  f"{_show(data['physics'][kind])}; leave it out or turn the physics on")
+        bad = cls.scene_defect(data)
+        if bad is not None:
+            raise SceneError(f"{ctx.where(bad[0])}: {bad[1]}")
     if data["physics"]["mhd"] and data["mhd"]["tensile_correction"] != "none" and data["scheme"]["name"] != "sph":
         raise SceneError(f"{ctx.where('mhd.tensile_correction', 'scheme.name')}: mhd.tensile_correction = "
                          f"{_show(data['mhd']['tensile_correction'])} is only meaningful with scheme.name = "

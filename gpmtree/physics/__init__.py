@@ -1,20 +1,23 @@
 """Physics modules added to the hydrodynamics, registered by kind and name (see base.py).
 
 ``PHYSICS[kind][choice]`` is the implementation class; the scene's ``[physics]`` keys select
-one per kind (``physics.mhd = true`` -> "ideal", ``physics.gravity`` by name), and each kind's
-section (``[mhd]``, ``[gravity]``) is the union of its implementations' keys.
+one per kind (``physics.mhd = true`` -> "ideal", ``physics.gravity`` and ``physics.dissipation``
+by name), and each kind's section (``[mhd]``, ``[gravity]``, ``[dissipation]``) is the union of
+its implementations' keys.
 """
 
 from __future__ import annotations
 
 from gpmtree.keys import Key
 from gpmtree.physics.base import PhysicsModule
+from gpmtree.physics.dissipation import ExplicitDissipation, NoDissipation
 from gpmtree.physics.gravity import NoGravity
 from gpmtree.physics.mhd import IdealMHD, NoMHD
 
 PHYSICS: dict[str, dict[str, type[PhysicsModule]]] = {
     "mhd": {"none": NoMHD, "ideal": IdealMHD},
     "gravity": {"none": NoGravity},
+    "dissipation": {"none": NoDissipation, "explicit": ExplicitDissipation},
 }
 
 

@@ -38,6 +38,12 @@ class PhysicsModule:
     SCHEMA: ClassVar[dict[str, Key]] = {}
     MONITORS: ClassVar[tuple[str, ...]] = ()  # the keys monitor() returns
 
+    @classmethod
+    def scene_defect(cls, data) -> tuple[str, str] | None:
+        """(dotted key, one-line message) of a scene this implementation cannot run, else None
+        (called by the scene's cross-checks with the validated sections)."""
+        return None
+
     def __init__(self, scene=None):
         self.scene = scene
         self.cfg = dict(scene[self.SECTION]) if (scene is not None and self.SECTION) else {}

@@ -21,6 +21,8 @@ class Physics:
     epsilon: float
     mhd: bool = False  # the store has the field b; the rates include db and divb
     tensile_correction: str = "none"  # reference SPMHD: "none" or "borve"
+    nu: float = 0.0  # explicit kinematic viscosity (GPM gradient form, order >= 2)
+    eta: float = 0.0  # explicit resistivity (idem)
 
 
 @dataclass

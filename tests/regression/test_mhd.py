@@ -71,3 +71,38 @@ def test_vortex_winds_the_field_as_the_kinematic_solution():
     # measured: b error rms 0.04 b0 (the exact field's rms is ~1.1 b0 here), energy 0.999
     assert e["b_err_rms"] < 0.1, e
     assert e["kinetic_energy_left"] > 0.99 and abs(e["angular_momentum_left"] - 1.0) < 2e-3, e
+
+
+def test_brio_wu_against_the_reference():
+    # 200 x 4 particles (a tenth of the scene's), conservative order 2 as the scene; measured
+    # L1(rho) 0.019 here (0.012 at 400 x 10, see the README); a scheme that loses the compound
+    # structure or the plateaus (e.g. b_y not evolved, or the Lorentz force off) gives > 0.05
+    _, m = run_scene("mhd/brio_wu_2d.toml", "particles.n=[200,4]", "smoothing.h=0.04", "output.times=[]",
+                     "output.plots=false")
+    e = m["errors"]
+    assert e["rho_L1"] < 0.03 and e["by_L1"] < 0.3, e
+
+
+def test_orszag_tang_conserves_energy_and_symmetry():
+    _, m = run_scene("mhd/orszag_tang_2d.toml", "particles.n=[32,32]", "smoothing.h=0.09375", "time.t_end=0.1",
+                     "output.times=[]", "output.plots=false")
+    e = m["errors"]
+    # the conservative form conserves the total to the time integration's error (measured 2e-6)
+    assert abs(e["total_rel"]) < 1e-4, e
+    # the lattice is symmetric under the rotation by pi and so is every kernel sum: exactly
+    assert e["density_symmetry"] < 1e-12, e
+    # the flow feeds the field first (every published history): kinetic down, magnetic up
+    assert e["kinetic_over_initial"] < 0.95 and e["magnetic_over_initial"] > 1.02, e
+
+
+@pytest.mark.parametrize(("field", "arrangement"), [("v", "lattice"), ("b", "pseudorandom")])
+def test_explicit_dissipation_decays_the_wave(field, arrangement):
+    # three e-folds (t = 0.76 for D = 0.1, k = 2 pi); measured amplitude errors: +0.020 per e-fold
+    # on the lattice (the second-order fit's Laplacian at k h = 0.63 is 2 % short), +0.05 at three
+    # e-folds on pseudo-random particles, where the noise then grows: beyond five e-folds the
+    # wave's amplitude departs without bound (the paper's "slowly growing instability", README)
+    _, m = run_scene("mhd/diffusion.toml", f"problem.field={field}", f"particles.arrangement={arrangement}",
+                     "time.t_end=0.76", "output.times=[]", "output.plots=false")
+    e = m["errors"]
+    assert abs(e["efolds"] - 3.0) < 0.01
+    assert 0.0 < e["decay_rel"] < 0.08, e
