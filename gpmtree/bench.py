@@ -107,6 +107,50 @@ def kernel_rows(quick: bool) -> list[dict]:
     return rows
 
 
+def _mhd_scene(n_side: int, neighbours: int, scheme: str, form: str):
+    """3-D pseudo-random uniform magnetized state (runs/mhd/uniform_field.toml in 3-D), as _scene."""
+    from gpmtree.problems import problem_schema
+    from gpmtree.scene import load_scene
+
+    ns = ",".join([str(n_side)] * 3)
+    ov = ["domain.dim=3", "domain.box=[1.0,1.0,1.0]", "domain.periodic=[true,true,true]", f"particles.n=[{ns}]",
+          "particles.arrangement=pseudorandom", "smoothing.mode=neighbours", f"smoothing.neighbours={neighbours}",
+          "smoothing.skin=0.1", f"scheme.name={scheme}", f"scheme.order={2 if scheme == 'gpm' else 1}",
+          "time.integrator=kdk", "time.cfl=0.1", "time.t_end=100.0", "output.times=[]", "output.plots=false",
+          "physics.alpha=0.05", "physics.beta=0.1", *([f"scheme.form={form}"] if scheme == "gpm" else [])]
+    return load_scene(_runs_dir() / "mhd/uniform_field.toml", ov, problem_schema=problem_schema)
+
+
+def _step_rate(sim, steps: int, reps: int) -> float:
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step(sim.timestep())
+        ts.append((time.perf_counter() - t0) / steps)
+    return sim.p.nloc / float(np.median(ts))
+
+
+def mhd_rows(quick: bool) -> list[dict]:
+    """The MHD step against the hydro step of the same particles: 3-D, 45 neighbours, GPM
+    order 2 in both forms and the reference SPH/SPMHD (issue "MHD": MHD >= 70 % of hydro)."""
+    from gpmtree.driver import Simulation
+
+    side = 20 if quick else 32
+    rows = []
+    for scheme, form in (("gpm", "gradient"), ("gpm", "conservative"), ("sph", "")):
+        extra = [f"scheme.form={form}"] if scheme == "gpm" else []
+        hyd = Simulation(_scene(3, scheme, 2, 45, side, extra))
+        mhd = Simulation(_mhd_scene(side, 45, scheme, form))
+        steps, reps = (8, 2) if quick else (16, 3)
+        rh, rm = _step_rate(hyd, steps, reps), _step_rate(mhd, steps, reps)
+        label = scheme if scheme == "sph" else f"gpm2{'c' if form == 'conservative' else ''}"
+        rows.append({"scheme": label, "particles": mhd.p.nloc, "hydro_step_updates_per_s": rh,
+                     "mhd_step_updates_per_s": rm, "mhd_over_hydro": rm / rh})
+        print(f"  3-D {label:5s} k=45: hydro {rh:.3g}/s, MHD {rm:.3g}/s ({rm / rh:.0%})", flush=True)
+    return rows
+
+
 def tree_rows(quick: bool) -> tuple[list[dict], dict]:
     from gpmtree.tree import SearchBuffers, build_tree, curve_order, neighbours
 
@@ -205,7 +249,7 @@ def mpi_rows(quick: bool, lattices: list[list[int]] | None = None, steps: int = 
     return rows
 
 
-def run_bench(out: Path, quick: bool = False, only: str = "kernels,tree,shares,dgemm,mpi") -> dict:
+def run_bench(out: Path, quick: bool = False, only: str = "kernels,tree,shares,dgemm,mhd,mpi") -> dict:
     out.mkdir(parents=True, exist_ok=True)
     parts = set(only.split(","))
     res: dict = {"quick": quick}
@@ -233,6 +277,9 @@ def run_bench(out: Path, quick: bool = False, only: str = "kernels,tree,shares,d
         res["step_shares"] = step_shares(quick)
         print("step shares: " + ", ".join(f"{k[6:]} {v:.1%}" for k, v in res["step_shares"].items()
                                           if k.startswith("share_")), flush=True)
+    if "mhd" in parts:
+        print("MHD step:", flush=True)
+        res["mhd"] = mhd_rows(quick)
     if "mpi" in parts:
         res["mpi"] = mpi_rows(quick)
     (out / "bench.json").write_text(json.dumps(res, indent=2))

@@ -194,7 +194,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_charts(args: argparse.Namespace) -> int:
     from gpmtree.analysis.charts import make_charts
 
-    res = make_charts(Path(args.out), quick=args.quick)
+    res = make_charts(Path(args.out), quick=args.quick, only=args.only)
     for name, who in res.items():
         print(f"{name}: fastest to the common error level: {who}")
     return 0
@@ -222,12 +222,13 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Kernel, step, tree, share, DGEMM and MPI benchmarks (issue 'Speed against accuracy').")
     b.add_argument("--out", default="reports/bench", help="output folder (default: reports/bench)")
     b.add_argument("--quick", action="store_true", help="small sizes, few repeats (smoke run)")
-    b.add_argument("--only", default="kernels,tree,shares,dgemm,mpi", help="comma-separated parts to run")
+    b.add_argument("--only", default="kernels,tree,shares,dgemm,mhd,mpi", help="comma-separated parts to run")
     b.set_defaults(func=cmd_bench)
     c = sub.add_parser("charts", help="work-precision charts",
                        description="Error against wall time and particle count over resolution ladders.")
     c.add_argument("--out", default="reports/charts", help="output folder (default: reports/charts)")
     c.add_argument("--quick", action="store_true", help="two rungs per ladder (smoke run)")
+    c.add_argument("--only", default="soundwave,sod,mhd_wave,vortex", help="comma-separated charts to draw")
     c.set_defaults(func=cmd_charts)
     ls = sub.add_parser("list", help="list the scenes in runs/", description="List scene files and their descriptions.")
     ls.set_defaults(func=cmd_list)

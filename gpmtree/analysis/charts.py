@@ -3,13 +3,17 @@ particle count over a ladder of resolutions, for GPM order 1, GPM order 2, GPM o
 conservative form with the continuous weight (Sod only, see wave_methods) and reference SPH,
 and for Euler against kick-drift-kick.
 
-    gpmtree charts [--out reports/charts] [--quick]
+    gpmtree charts [--out reports/charts] [--quick] [--only soundwave,sod,mhd_wave,vortex]
 
 * linear sound wave (runs/hydro/soundwave_2d.toml, one period, pseudo-random lattice with
   jitter 0.25 so the fit order matters, h = 3.13 spacings): L1 error of v_x in units of the
   amplitude against the analytic wave;
 * Sod tube (runs/hydro/sod_2d.toml, t = 0.2, GPM h = 3 spacings, SPH and conservative GPM
-  28 neighbours): mean L1 density error per particle against the exact Riemann solution.
+  28 neighbours): mean L1 density error per particle against the exact Riemann solution;
+* fast MHD wave at 45 degrees (runs/mhd/linear_wave.toml, one period): phase-speed error, GPM
+  order 1 and 2 and the reference SPMHD (MHD_METHODS);
+* magnetized vortex (runs/mhd/vortex.toml): rms error of b against the kinematic solution
+  (and the kinetic energy left), same methods.
 Each chart names the method that reaches a common error level (the second smallest of the
 methods' best errors) soonest, by log-log interpolation of wall time against error.  Writes PNG and CSV per problem.
 """
@@ -102,6 +106,63 @@ def sod_ladder(quick: bool) -> list[dict]:
     return rows
 
 
+#: MHD ladders' methods: label, scheme, order, form
+MHD_METHODS = [
+    ("GPM order 1", "gpm", 1, "gradient"),
+    ("GPM order 2", "gpm", 2, "gradient"),
+    ("SPMHD", "sph", 1, "gradient"),
+]
+
+
+def mhd_wave_ladder(quick: bool) -> list[dict]:
+    """Fast wave at 45 degrees (runs/mhd/linear_wave.toml, the paper's 0.15625 cross-section
+    filled at every rung, h = 1.6256 spacings as the paper's 0.0508 at 32), one period (t = 0.5),
+    on the pseudo-random lattice (jitter 0.25: on the lattice the order-2 gradient equals the
+    order-1 one, the quadratic moments decouple by symmetry): |phase speed error|."""
+    from gpmtree.driver import run_scene
+
+    rows = []
+    for nx in ([16, 32] if quick else [16, 32, 64, 128]):
+        ny = max(int(round(nx * 0.15625)), 3)
+        for label, scheme, order, form in MHD_METHODS:
+            sph = scheme == "sph"
+            ov = [f"particles.n=[{nx},{ny},{ny}]", f"domain.box=[1.0,{ny / nx},{ny / nx}]",
+                  "particles.arrangement=pseudorandom",
+                  *(["smoothing.mode=neighbours", "smoothing.neighbours=57"] if sph else
+                    [f"smoothing.h={1.6256 / nx}"]),
+                  *_scheme(scheme, order, form), "time.t_end=0.5", "output.times=[]", "output.plots=false"]
+            _, m = run_scene(_runs() / "mhd/linear_wave.toml", ov)
+            rows.append({"problem": "mhd_wave", "method": label, "particles": m["particles"],
+                         "wall_s": m["wall_time_s"], "error": max(abs(m["errors"]["u_rel"]), 1e-12),
+                         "steps": m["steps"]})
+            print(f"  MHD wave nx={nx:4d} {label:12s} |u_rel| {rows[-1]['error']:.3e}  {m['wall_time_s']:.2f} s",
+                  flush=True)
+    return rows
+
+
+def vortex_ladder(quick: bool) -> list[dict]:
+    """Magnetized vortex (runs/mhd/vortex.toml, pseudo-random, h = 3.94 spacings as the paper's
+    0.123 at 32^2) to t = 2.5: rms field error |b - b_exact|/b0 against wall time; the kinetic
+    energy left is in the CSV."""
+    from gpmtree.driver import run_scene
+
+    rows = []
+    for nx in ([16, 24] if quick else [16, 24, 32, 48]):
+        for label, scheme, order, form in MHD_METHODS:
+            sph = scheme == "sph"
+            ov = [f"particles.n=[{nx},{nx}]", *(["smoothing.mode=neighbours", "smoothing.neighbours=48"] if sph else
+                                               [f"smoothing.h={3.936 / nx}"]),
+                  *_scheme(scheme, order, form), f"time.t_end={1.0 if quick else 2.5}", "output.times=[]",
+                  "output.plots=false"]
+            _, m = run_scene(_runs() / "mhd/vortex.toml", ov)
+            e = m["errors"]
+            rows.append({"problem": "vortex", "method": label, "particles": m["particles"], "wall_s": m["wall_time_s"],
+                         "error": e["b_err_rms"], "steps": m["steps"], "kinetic_energy_left": e["kinetic_energy_left"]})
+            print(f"  vortex nx={nx:3d} {label:12s} b err {e['b_err_rms']:.3e}, KE left "
+                  f"{e['kinetic_energy_left']:.3f}  {m['wall_time_s']:.2f} s", flush=True)
+    return rows
+
+
 def fastest(rows: list[dict]) -> tuple[float, str | None]:
     """Common error level (the second smallest of the methods' best errors, so that at least
     two methods reach it) and the method reaching it in the least wall time (log-log
@@ -151,12 +212,21 @@ def chart(rows: list[dict], title: str, ylabel: str, path: Path) -> str | None:
     return who
 
 
-def make_charts(out: Path, quick: bool = False) -> dict:
+CHARTS = {  # name: ladder, title, error label
+    "soundwave": (wave_ladder, "Linear sound wave (2-D, pseudo-random, t = 1)", "L1(v_x) / amplitude"),
+    "sod": (sod_ladder, "Sod tube (2-D, t = 0.2)", "mean L1(rho) per particle"),
+    "mhd_wave": (mhd_wave_ladder, "Fast MHD wave at 45 deg (3-D lattice, t = 0.5)", "|phase speed error|"),
+    "vortex": (vortex_ladder, "Magnetized vortex (2-D, pseudo-random)", "rms |b - b_exact| / b0"),
+}
+
+
+def make_charts(out: Path, quick: bool = False, only: str = ",".join(CHARTS)) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     result = {}
-    for name, ladder, title, ylabel in (
-            ("soundwave", wave_ladder, "Linear sound wave (2-D, pseudo-random, t = 1)", "L1(v_x) / amplitude"),
-            ("sod", sod_ladder, "Sod tube (2-D, t = 0.2)", "mean L1(rho) per particle")):
+    for name in only.split(","):
+        if name not in CHARTS:
+            raise ValueError(f"unknown chart {name!r}; known: {', '.join(CHARTS)}")
+        ladder, title, ylabel = CHARTS[name]
         rows = ladder(quick)
         with (out / f"{name}.csv").open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -42,10 +42,31 @@ def test_charts_quick_runs_every_method(tmp_path):
     # the command drives every scheme through the base scenes' overrides: a scene key the
     # schema rejects for one method (e.g. a GPM order for SPH) fails it here, not in a long run
     env = dict(os.environ, PYTHONSAFEPATH="1")
-    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--out", str(tmp_path)],
-                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", "soundwave,sod", "--out",
+                        str(tmp_path)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
     assert r.returncode == 0, r.stderr
     check_charts(tmp_path, r.stdout + r.stderr)
+
+
+def test_charts_quick_vortex(tmp_path):
+    """The vortex ladder (the MHD wave's quick ladder takes two minutes: SPMHD's steps shrink on
+    the pseudo-random particles, so it is left to benchmarks/figures.py): every MHD method, two
+    rungs, the field error falling with resolution for GPM (measured 0.19 -> 0.12)."""
+    from gpmtree.analysis.charts import MHD_METHODS
+
+    env = dict(os.environ, PYTHONSAFEPATH="1")
+    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", "vortex", "--out",
+                        str(tmp_path)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "vortex.png").stat().st_size > 10_000
+    rows = list(csv.DictReader((tmp_path / "vortex.csv").open()))
+    assert {row["method"] for row in rows} == {m[0] for m in MHD_METHODS}
+    for label, *_ in MHD_METHODS:
+        lad = sorted((row for row in rows if row["method"] == label), key=lambda row: float(row["particles"]))
+        assert len(lad) == 2
+        if label.startswith("GPM"):
+            assert float(lad[1]["error"]) < float(lad[0]["error"]), label
+    assert "vortex: fastest to the common error level:" in r.stdout
 
 
 def check_charts(out, log: str) -> None:
