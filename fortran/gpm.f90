@@ -428,10 +428,14 @@ contains
   !> the fit has second derivatives): dv/dt += nu lap v, db/dt += eta lap b, with the heating that
   !> keeps the total energy, de/dt += nu |grad v|^2 + eta |grad b|^2/(4 pi rho) (the dissipation
   !> rates of the two terms in a periodic box: int v.lap v = -int |grad v|^2).
+  !> Balsara switch (vswitch = 1; Balsara 1995, as in Phantom and GADGET-2): the viscous pressure's
+  !> force and heating at particle i are scaled by f_i = |div v|/(|div v| + |curl v| + 1e-4 c_i/h_i)
+  !> from the fitted velocity gradient, so that shear (a vortex) is not damped; vswitch = 0 is the
+  !> paper's viscosity.
   subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
-                       indices, alpha, beta, eps, rcond_min, nu, eta, acc, drho, de, divv, db, divb, snn, vrel, &
-                       nneigh, nfall, nfail)
-    integer, intent(in) :: ndim, ntot, nloc, order, nbf
+                       indices, alpha, beta, eps, rcond_min, nu, eta, vswitch, acc, drho, de, divv, db, divb, snn, &
+                       vrel, nneigh, nfall, nfail)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbf, vswitch
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
     real(dp), intent(in) :: wcut, b(nbf, ntot)
@@ -447,7 +451,7 @@ contains
     logical :: dissipate
     integer, allocatable :: jl(:)
     real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :)
-    real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum, lor, s
+    real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum, lor, s, fq, dv, cv
 
     if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro: nbf must be 0 or ndim"
     nf = ndim + 2 + nbf  ! fields: P, q, v_1..v_ndim, b_1..b_nbf
@@ -501,9 +505,25 @@ contains
         wsum = wsum + w(k)
       end do
       qbar = qbar/wsum
+      fq = 1.0_dp
+      if (vswitch == 1) then       ! coef(1 + e, 2 + d) = h_i d_e v_d
+        dv = 0.0_dp
+        do d = 1, ndim
+          dv = dv + coef(1 + d, 2 + d)
+        end do
+        if (ndim == 2) then
+          cv = abs(coef(2, 4) - coef(3, 3))
+        else if (ndim == 3) then
+          cv = sqrt((coef(3, 5) - coef(4, 4))**2 + (coef(4, 3) - coef(2, 5))**2 + (coef(2, 4) - coef(3, 3))**2)
+        else
+          cv = 0.0_dp
+        end if
+        fq = abs(dv)/(abs(dv) + cv + 1.0e-4_dp*cs(i))
+        qbar = fq*qbar
+      end if
       divv(i) = 0.0_dp
       do d = 1, ndim
-        acc(d, i) = -(coef(1 + d, 1) + coef(1 + d, 2))/(hi*rho(i))
+        acc(d, i) = -(coef(1 + d, 1) + fq*coef(1 + d, 2))/(hi*rho(i))
         divv(i) = divv(i) + coef(1 + d, 2 + d)/hi
       end do
       drho(i) = -rho(i)*divv(i)

@@ -88,7 +88,8 @@ class Simulation:
         ds = scene["dissipation"] if ph["dissipation"] == "explicit" else {"viscosity": 0.0, "resistivity": 0.0}
         self.phys = Physics(ph["gamma"], ph["alpha"], ph["beta"], ph["epsilon"], mhd=self.mhd.active,
                             tensile_correction=str(scene["mhd"]["tensile_correction"]),
-                            nu=float(ds["viscosity"]), eta=float(ds["resistivity"]))
+                            nu=float(ds["viscosity"]), eta=float(ds["resistivity"]),
+                            viscosity_switch=str(ph["viscosity_switch"]))
         self.integrator = INTEGRATORS[tm["integrator"]]()
         dom = scene["domain"]
         self.ndim = int(dom["dim"])

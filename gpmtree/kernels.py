@@ -106,10 +106,11 @@ def _field(b: np.ndarray | None, ntot: int) -> np.ndarray:
 
 def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta, eps,
               rcond_min: float = RCOND_MIN, weight: str = "gaussian", b: np.ndarray | None = None,
-              nu: float = 0.0, eta: float = 0.0) -> HydroRates:
+              nu: float = 0.0, eta: float = 0.0, balsara: bool = False) -> HydroRates:
     """GPM (M)HD in the paper's gradient form (eqs. 6-9, 14-17 of Maron & Howes 2003); b (ndim,
     ntot) in Gaussian units adds the Lorentz force and the induction; nu, eta the explicit
-    viscosity and resistivity of sec. 3.2.2 (order >= 2; see fortran/gpm.f90)."""
+    viscosity and resistivity of sec. 3.2.2 (order >= 2); balsara scales the artificial viscosity
+    by the Balsara switch (see fortran/gpm.f90)."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
                  ("cs", cs), ("h", h)):
         check(n, a, F64)
@@ -118,7 +119,7 @@ def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, 
     bf = _field(b, pos.shape[1])
     acc, drho, de, _divv, db, divb, snn, vrel, nn, nfall, nfail = _k.gpm_hydro_api(
         order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bf, offsets, indices, alpha, beta, eps,
-        rcond_min, nu, eta)
+        rcond_min, nu, eta, int(bool(balsara)))
     mhd = b is not None
     return HydroRates(acc, drho, de, snn, vrel, nn, int(nfall), int(nfail), db if mhd else None,
                       divb if mhd else None)

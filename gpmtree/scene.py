@@ -132,6 +132,9 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
         "alpha": Key(float, 0.05, "artificial viscosity coefficient alpha", lo=0.0),
         "beta": Key(float, 0.1, "artificial viscosity coefficient beta", lo=0.0),
         "epsilon": Key(float, 0.1, "softening length (in units of h)", lo=0.0, lo_open=True),
+        "viscosity_switch": Key(str, "none", "artificial viscosity: the paper's (none) or scaled by the "
+                                "Balsara (1995) switch |div v|/(|div v| + |curl v|) (GPM gradient form)",
+                                choices=("none", "balsara")),
     },
     "time": {
         "integrator": Key(str, "kdk", "time integrator", choices=("euler", "kdk", "rk2")),
@@ -554,6 +557,7 @@ def _cross_checks(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
     _check_prefix(data["output"]["prefix"], ctx)
     _check_unavailable(data, ctx)
     _check_physics_sections(data, raw, ctx)
+    _check_viscosity_switch(data, ctx)
 
 
 def _acting_physics_keys(data: Mapping[str, Mapping[str, Any]]) -> dict[str, Mapping[str, Key]]:
@@ -601,6 +605,14 @@ def _check_scheme(scheme: Mapping[str, Any], given: Mapping[str, Any], ctx: _Con
         raise SceneError(f"{ctx.where('scheme.order', 'scheme.name')}: scheme.order = "
                          f"{scheme['order']} is only meaningful with scheme.name = 'gpm' "
                          f"(sph ignores it; leave it out or set it to 1)")
+
+
+def _check_viscosity_switch(data: Mapping[str, Mapping[str, Any]], ctx: _Context) -> None:
+    sc = data["scheme"]
+    if data["physics"]["viscosity_switch"] != "none" and (sc["name"] != "gpm" or sc["form"] != "gradient"):
+        raise SceneError(f"{ctx.where('physics.viscosity_switch', 'scheme.name', 'scheme.form')}: "
+                         f"physics.viscosity_switch = {_show(data['physics']['viscosity_switch'])} is only "
+                         f"implemented for the GPM gradient form")
 
 
 def _check_smoothing(smoothing: Mapping[str, Any], ctx: _Context) -> None:

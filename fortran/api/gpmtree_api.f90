@@ -33,12 +33,12 @@ subroutine gpm_fit_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nf, f, nnz, 
 end subroutine gpm_fit_api
 
 subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
-                         indices, alpha, beta, eps, rcond_min, nu, eta, acc, drho, de, divv, db, divb, snn, vrel, &
-                         nneigh, nfall, nfail)
+                         indices, alpha, beta, eps, rcond_min, nu, eta, vswitch, acc, drho, de, divv, db, divb, &
+                         snn, vrel, nneigh, nfall, nfail)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order, nbf
+  integer, intent(in) :: ndim, ntot, nloc, order, nbf, vswitch
   integer(i8), intent(in) :: nnz
   real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
   real(dp), intent(in) :: wcut, b(nbf, ntot)
@@ -50,8 +50,8 @@ subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs,
   integer(i4), intent(out) :: nneigh(nloc)
   integer, intent(out) :: nfall, nfail
   call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, indices, &
-                 alpha, beta, eps, rcond_min, nu, eta, acc, drho, de, divv, db, divb, snn, vrel, nneigh, nfall, &
-                 nfail)
+                 alpha, beta, eps, rcond_min, nu, eta, vswitch, acc, drho, de, divv, db, divb, snn, vrel, nneigh, &
+                 nfall, nfail)
 end subroutine gpm_hydro_api
 
 subroutine sph_density_api(ndim, ntot, nloc, pos, mass, h, nnz, offsets, indices, rho, nneigh)

@@ -23,6 +23,7 @@ class Physics:
     tensile_correction: str = "none"  # reference SPMHD: "none" or "borve"
     nu: float = 0.0  # explicit kinematic viscosity (GPM gradient form, order >= 2)
     eta: float = 0.0  # explicit resistivity (idem)
+    viscosity_switch: str = "none"  # "balsara": the Balsara switch on q (GPM gradient form)
 
 
 @dataclass

@@ -37,7 +37,8 @@ class GPM(Scheme):
     def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
         return kernels.gpm_hydro(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
                                  nl.offsets, nl.indices, phys.alpha, phys.beta, phys.epsilon,
-                                 weight=self.weight, b=p.b if phys.mhd else None, nu=phys.nu, eta=phys.eta)
+                                 weight=self.weight, b=p.b if phys.mhd else None, nu=phys.nu, eta=phys.eta,
+                                 balsara=phys.viscosity_switch == "balsara")
 
 
 class GPMConservative(GPM):

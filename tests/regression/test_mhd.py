@@ -106,3 +106,15 @@ def test_explicit_dissipation_decays_the_wave(field, arrangement):
     e = m["errors"]
     assert abs(e["efolds"] - 3.0) < 0.01
     assert 0.0 < e["decay_rel"] < 0.08, e
+
+
+def test_balsara_switch_spares_the_vortex():
+    # the paper's alpha = 0.05 raises q on every approaching pair of the shear flow: the vortex
+    # loses 11 % of its kinetic energy per unit time (measured 0.895 left at t = 1); the Balsara
+    # switch scales q by |div v|/(|div v| + |curl v|), ~0 in a divergence-free vortex
+    out = {}
+    for sw in ("none", "balsara"):
+        _, m = run_scene("mhd/vortex.toml", "time.t_end=0.6", "output.times=[]", "output.plots=false",
+                         f"physics.viscosity_switch={sw}")
+        out[sw] = m["errors"]["kinetic_energy_left"]
+    assert out["none"] < 0.96 and out["balsara"] > 0.99, out
