@@ -73,19 +73,26 @@ def test_vortex_winds_the_field_as_the_kinematic_solution():
     assert e["kinetic_energy_left"] > 0.99 and abs(e["angular_momentum_left"] - 1.0) < 2e-3, e
 
 
-def test_brio_wu_against_the_reference():
-    # 200 x 4 particles (a tenth of the scene's), conservative order 2 as the scene; measured
-    # L1(rho) 0.019 here (0.012 at 400 x 10, see the README); a scheme that loses the compound
+@pytest.mark.parametrize(("scene", "overrides"), [
+    ("mhd/brio_wu_2d.toml", ("particles.n=[200,4]", "smoothing.h=0.04")),
+    ("mhd/brio_wu_3d.toml", ("particles.n=[80,3,3]", "domain.box=[2.0,0.075,0.075]", "smoothing.h=0.0625")),
+])
+def test_brio_wu_against_the_reference(scene, overrides):
+    # 200 x 4 (2-D) and 80 x 3 x 3 (3-D) particles, conservative order 2 as the scenes; measured
+    # L1(rho) 0.019 and 0.020 (0.012 at 400 x 10, see the README); a scheme that loses the compound
     # structure or the plateaus (e.g. b_y not evolved, or the Lorentz force off) gives > 0.05
-    _, m = run_scene("mhd/brio_wu_2d.toml", "particles.n=[200,4]", "smoothing.h=0.04", "output.times=[]",
-                     "output.plots=false")
+    _, m = run_scene(scene, *overrides, "output.times=[]", "output.plots=false")
     e = m["errors"]
     assert e["rho_L1"] < 0.03 and e["by_L1"] < 0.3, e
 
 
-def test_orszag_tang_conserves_energy_and_symmetry():
-    _, m = run_scene("mhd/orszag_tang_2d.toml", "particles.n=[32,32]", "smoothing.h=0.09375", "time.t_end=0.1",
-                     "output.times=[]", "output.plots=false")
+@pytest.mark.parametrize(("scene", "overrides"), [
+    ("mhd/orszag_tang_2d.toml", ("particles.n=[32,32]", "smoothing.h=0.09375")),
+    ("mhd/orszag_tang_3d.toml", ("particles.n=[24,24,2]", "domain.box=[1.0,1.0,0.08333333333333333]",
+                                 "smoothing.h=0.1")),
+])
+def test_orszag_tang_conserves_energy_and_symmetry(scene, overrides):
+    _, m = run_scene(scene, *overrides, "time.t_end=0.1", "output.times=[]", "output.plots=false")
     e = m["errors"]
     # the conservative form conserves the total to the time integration's error (measured 2e-6)
     assert abs(e["total_rel"]) < 1e-4, e
