@@ -146,8 +146,8 @@ def main() -> None:
     calls = {
         "conservative": lambda o, ref: _k.gpm_hydro_conservative_ref_api(
             o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], offs, idxs, alpha, beta, eps, nloc=nloc) if ref else
-        _nomhd(_k.gpm_hydro_conservative_api(o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], nob, offs, idxs, alpha,
-                                             beta, eps, nloc=nloc)),
+        _nomhd(_k.gpm_hydro_conservative_api(o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], nob, nob, offs, idxs,
+                                             alpha, beta, eps, nloc=nloc)),
         "fit": lambda o, ref: (_k.gpm_fit_ref_api if ref else _k.gpm_fit_api)(
             o, pos, mass, h, wc, fields, off, idx, RCOND_MIN, nloc=nloc),
         "hydro": lambda o, ref: _k.gpm_hydro_ref_api(

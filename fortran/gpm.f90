@@ -35,7 +35,8 @@ module gpm_gpm
   !> Largest basis (3-D order 3): leading dimension of the per-particle moment and fit arrays.
   integer, parameter :: nbx = 20
   real(dp), parameter :: pi = 3.14159265358979323846_dp
-  public :: nbasis, gpm_fit_fields, gpm_hydro, gpm_operators, gpm_hydro_conservative, max_row
+  public :: nbasis, gpm_fit_fields, gpm_hydro, gpm_operators, gpm_hydro_conservative, max_row, &
+            gpm_balance_residual, gpm_balance_apply
 
 contains
 
@@ -652,14 +653,22 @@ contains
   !> and the heating keeps the pressure part of A only: the work of M goes to the magnetic
   !> energy V b^2/(8 pi), whose rate from the induction is V_k M_k : grad v_k, so kinetic +
   !> thermal + magnetic energy is conserved by the semi-discrete equations.
+  !> Balanced variant (nlam = ndim; 0 is the plain form above): every pair vector V_k G_kj of the
+  !> symmetric list becomes D_kj = V_k G_kj + c_kj and D_jk = V_j G_jk - c_kj, c_kj = s_kj
+  !> (lam_j - lam_k)/2 with the symmetric pair weight s_kj of balance_weight and lam the solution of
+  !> the graph-Laplacian system of gpm_balance_residual / gpm_balance_apply, so that
+  !> sum_j (D_kj - D_jk) = 0 at every particle: a uniform pressure or Maxwell stress then exerts no
+  !> force on any arrangement, while the pair structure (momentum and energy conservation) is
+  !> kept.  The continuity, energy and induction equations use the same D (the divergence is no
+  !> longer exactly the fitted one: the price of the balance).
   subroutine gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                                    nbf, b, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, db, &
-                                    divb, snn, vrel, nneigh)
-    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf
+                                    nbf, b, nlam, lam, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, &
+                                    divv, db, divb, snn, vrel, nneigh)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf, nlam
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
     real(dp), intent(in) :: wcut
-    real(dp), intent(in) :: bop(nbo, ndim, ntot), b(nbf, ntot)
+    real(dp), intent(in) :: bop(nbo, ndim, ntot), b(nbf, ntot), lam(nlam, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
     real(dp), intent(in) :: alpha, beta, eps
@@ -669,9 +678,10 @@ contains
     integer :: k, j, d, kmin
     integer(i8) :: kk
     real(dp) :: dx(3), dv(3), g(3), f(3), a(3), u(1, 3), r2, hk, hj, vdotr, dd, q, heat, div, r2min, &
-                vk, vj, ck, wk, wj, bk(3), bb2k, bg, sdb(3), dvb
+                vk, vj, ck, wk, wj, bk(3), bb2k, bg, sdb(3), dvb, c(3), sw, qk, qj, bc, bjc
 
     if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro_conservative: nbf must be 0 or ndim"
+    if (nlam /= 0 .and. nlam /= ndim) error stop "gpm_hydro_conservative: nlam must be 0 or ndim"
     bk = 0.0_dp
     do k = 1, nloc
       hk = h(k)
@@ -740,6 +750,27 @@ contains
             f(1:ndim) = f(1:ndim) - vj*(b(:, j)*bg - 0.5_dp*dot_product(b(:, j), b(:, j))*g(1:ndim))/(4.0_dp*pi)
           end if
         end if
+        if (nlam > 0) then                       ! the balance: D_kj += c, D_jk -= c
+          sw = balance_weight(r2, hk, hj, vk, mass(j)/rho(j))
+          if (sw > 0.0_dp) then
+            c(1:ndim) = 0.5_dp*sw*(lam(:, j) - lam(:, k))
+            dd = vdotr/(r2 + 0.25_dp*(eps*hk)**2)
+            qk = merge(0.5_dp*(rho(k) + rho(j))*(-alpha*hk*ck*dd + beta*hk*hk*dd*dd), 0.0_dp, dd < 0.0_dp)
+            dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
+            qj = merge(0.5_dp*(rho(k) + rho(j))*(-alpha*hj*ck*dd + beta*hj*hj*dd*dd), 0.0_dp, dd < 0.0_dp)
+            f(1:ndim) = f(1:ndim) - (pres(k) + 0.5_dp*qk + pres(j) + 0.5_dp*qj)*c(1:ndim)
+            heat = heat - (pres(k) + 0.5_dp*qk)*dot_product(c(1:ndim), dv(1:ndim))
+            div = div + dot_product(c(1:ndim), dv(1:ndim))/vk
+            if (nbf > 0) then                    ! + (M_k + M_j) c
+              bc = dot_product(bk(1:ndim), c(1:ndim))
+              bjc = dot_product(b(:, j), c(1:ndim))
+              f(1:ndim) = f(1:ndim) + (bk(1:ndim)*bc - bb2k*c(1:ndim) + b(:, j)*bjc &
+                                       - 0.5_dp*dot_product(b(:, j), b(:, j))*c(1:ndim))/(4.0_dp*pi)
+              sdb(1:ndim) = sdb(1:ndim) + bc*dv(1:ndim)/vk
+              dvb = dvb + dot_product(c(1:ndim), b(:, j) - b(:, k))/vk
+            end if
+          end if
+        end if
       end do
       acc(:, k) = f(1:ndim)/mass(k)
       divv(k) = div
@@ -756,6 +787,92 @@ contains
       end if
     end do
   end subroutine gpm_hydro_conservative
+
+  !> Symmetric pair weight of the balance: s_kj = (V_k + V_j)/2 (exp(-4 r^2/H^2) - e^-4)/H for
+  !> r < H = max(h_k, h_j) (every pair of the symmetric list), else 0; units of V_k G_kj.
+  pure real(dp) function balance_weight(r2, hk, hj, vk, vj) result(sw)
+    real(dp), intent(in) :: r2, hk, hj, vk, vj
+    real(dp) :: hh
+
+    hh = max(hk, hj)
+    sw = 0.0_dp
+    if (r2 < hh*hh .and. r2 > 0.0_dp) sw = 0.5_dp*(vk + vj)*(exp(-4.0_dp*r2/(hh*hh)) - exp(-4.0_dp))/hh
+  end function balance_weight
+
+  !> The imbalance of the conservative form's pair vectors at the nloc local particles,
+  !> res_k = sum_j (V_k G_kj - V_j G_jk) (the force a uniform unit pressure exerts on k, with the
+  !> sign of -F), over the symmetric list; bop covers local particles and ghosts.
+  subroutine gpm_balance_residual(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, &
+                                  indices, res)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbo
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot), wcut, bop(nbo, ndim, ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz)
+    real(dp), intent(out) :: res(ndim, nloc)
+    integer :: k, j, d
+    integer(i8) :: kk
+    real(dp) :: dx(3), g(3), u(1, 3), r2, hk, hj, wk, wj, vk, vj
+
+    do k = 1, nloc
+      hk = h(k)
+      vk = mass(k)/rho(k)
+      res(:, k) = 0.0_dp
+      do kk = offsets(k) + 1, offsets(k + 1)
+        j = indices(kk) + 1
+        if (j == k) cycle
+        r2 = 0.0_dp
+        do d = 1, ndim
+          dx(d) = pos(d, j) - pos(d, k)
+          r2 = r2 + dx(d)*dx(d)
+        end do
+        hj = h(j)
+        wk = exp(-4.0_dp*r2/(hk*hk)) - wcut
+        if (r2 < hk*hk) then
+          u(1, 1:ndim) = dx(1:ndim)/hk
+          call pair_operator(ndim, order, nbo, bop(:, :, k), u, mass(j)*wk/hk, g)
+          res(:, k) = res(:, k) + vk*g(1:ndim)
+        end if
+        if (r2 < hj*hj) then
+          vj = mass(j)/rho(j)
+          u(1, 1:ndim) = -dx(1:ndim)/hj
+          wj = wk
+          if (hj /= hk) wj = exp(-4.0_dp*r2/(hj*hj)) - wcut
+          call pair_operator(ndim, order, nbo, bop(:, :, j), u, mass(k)*wj/hj, g)
+          res(:, k) = res(:, k) - vj*g(1:ndim)
+        end if
+      end do
+    end do
+  end subroutine gpm_balance_residual
+
+  !> The balance's graph Laplacian: y_k = sum_j s_kj (x_k - x_j) for the nloc local particles
+  !> (x over local particles and ghosts), symmetric positive semi-definite over the whole set.
+  subroutine gpm_balance_apply(ndim, ntot, nloc, pos, mass, rho, h, nc, x, nnz, offsets, indices, y)
+    integer, intent(in) :: ndim, ntot, nloc, nc
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot), x(nc, ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz)
+    real(dp), intent(out) :: y(nc, nloc)
+    integer :: k, j, d
+    integer(i8) :: kk
+    real(dp) :: r2, sw, vk
+
+    do k = 1, nloc
+      vk = mass(k)/rho(k)
+      y(:, k) = 0.0_dp
+      do kk = offsets(k) + 1, offsets(k + 1)
+        j = indices(kk) + 1
+        if (j == k) cycle
+        r2 = 0.0_dp
+        do d = 1, ndim
+          r2 = r2 + (pos(d, j) - pos(d, k))**2
+        end do
+        sw = balance_weight(r2, h(k), h(j), vk, mass(j)/rho(j))
+        if (sw > 0.0_dp) y(:, k) = y(:, k) + sw*(x(:, k) - x(:, j))
+      end do
+    end do
+  end subroutine gpm_balance_apply
 
 end module gpm_gpm
 

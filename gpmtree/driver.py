@@ -82,7 +82,7 @@ class Simulation:
         self.outdir = Path(outdir) if outdir is not None else None
         self.problem = get_problem(scene["meta"]["problem"])
         sc, ph, sm, tm = scene["scheme"], scene["physics"], scene["smoothing"], scene["time"]
-        self.scheme = make_scheme(sc["name"], sc["order"], sc["form"], sc["weight"])
+        self.scheme = make_scheme(sc["name"], sc["order"], sc["form"], sc["weight"], sc["balance"])
         self.physics = select_physics(scene)  # one module per kind (MHD, gravity), "none" when off
         self.mhd = next(m for m in self.physics if m.kind == "mhd")
         ds = scene["dissipation"] if ph["dissipation"] == "explicit" else {"viscosity": 0.0, "resistivity": 0.0}
@@ -709,6 +709,10 @@ class Simulation:
             "errors_at_outputs": list(self.rs.output_errors),
             "conservation": self.conservation_errors(),
             "monitors": self._monitor_summary(),
+            **({"balance": {"solves": self.scheme.balance_solves,
+                            "iterations_mean": self.scheme.balance_iterations / max(self.scheme.balance_solves, 1),
+                            "residual_max": self.scheme.balance_residual_max}}
+               if getattr(self.scheme, "balance_solves", 0) else {}),
             "conserved_totals": {"initial": dict(self.rs.conserved0), "final": self.conserved()},
             "steps": c.steps, "force_evaluations": c.evaluations, "rebuilds": c.rebuilds,
             "h_resets": c.h_resets, "fit_fallbacks": c.fit_fallbacks, "fit_failures": c.fit_failures,

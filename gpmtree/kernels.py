@@ -192,17 +192,39 @@ def gpm_operators(order, pos, mass, h, offsets, indices, rcond_min: float = RCON
 
 
 def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets, indices, alpha, beta,
-                           eps, weight: str = "gaussian", b: np.ndarray | None = None) -> HydroRates:
+                           eps, weight: str = "gaussian", b: np.ndarray | None = None,
+                           lam: np.ndarray | None = None) -> HydroRates:
     """GPM (M)HD in conservative (adjoint) form over a symmetric list; bop (nb, ndim, ntot) from
     gpm_operators with the ghosts' columns refreshed; b (ndim, ntot) adds the Maxwell stress and
-    the induction."""
+    the induction; lam (ndim, ntot), the solution of the balance system (gpmtree.balance), makes
+    the pair vectors balanced (a uniform stress exerts no force)."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
                  ("cs", cs), ("h", h), ("bop", bop)):
         check(n, a, F64)
     check("offsets", offsets, I64)
     check("indices", indices, I32)
     bf = _field(b, pos.shape[1])
+    lf = np.zeros((0, pos.shape[1]), order="F") if lam is None else check("lam", lam, F64)
     acc, drho, de, _divv, db, divb, snn, vrel, nn = _k.gpm_hydro_conservative_api(
-        order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bop, bf, offsets, indices, alpha, beta, eps)
+        order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bop, bf, lf, offsets, indices, alpha, beta,
+        eps)
     mhd = b is not None
     return HydroRates(acc, drho, de, snn, vrel, nn, db=db if mhd else None, divb=divb if mhd else None)
+
+
+def gpm_balance_residual(order, pos, mass, rho, h, bop, offsets, indices, weight: str = "gaussian") -> np.ndarray:
+    """res_k = sum_j (V_k G_kj - V_j G_jk) (ndim, nloc) over a symmetric list (fortran/gpm.f90)."""
+    for n, a in (("pos", pos), ("mass", mass), ("rho", rho), ("h", h), ("bop", bop)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    return _k.gpm_balance_residual_api(order, pos, mass, rho, h, weight_cut(weight), bop, offsets, indices)
+
+
+def gpm_balance_apply(pos, mass, rho, h, x, offsets, indices) -> np.ndarray:
+    """y_k = sum_j s_kj (x_k - x_j) (nc, nloc), the balance's graph Laplacian (fortran/gpm.f90)."""
+    for n, a in (("pos", pos), ("mass", mass), ("rho", rho), ("h", h), ("x", x)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    return _k.gpm_balance_apply_api(pos, mass, rho, h, x, offsets, indices)

@@ -1,6 +1,6 @@
 # Pure-Python part of the package (listed explicitly, as SciPy does).
 py.install_sources([
-    '__init__.py', '__main__.py', 'bench.py', 'checks.py', 'cli.py', 'diagnostics.py', 'driver.py',
+    '__init__.py', '__main__.py', 'balance.py', 'bench.py', 'checks.py', 'cli.py', 'diagnostics.py', 'driver.py',
     'errors.py', 'ghosts.py', 'keys.py', 'gravity.py', 'ics.py', 'integrate.py', 'kernels.py', 'log.py',
     'neighbours.py', 'particles.py', 'runstate.py', 'scene.py', 'timestep.py', 'tree.py', 'units.py',
   ], subdir: 'gpmtree')

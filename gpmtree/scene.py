@@ -112,6 +112,8 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
         "weight": Key(str, "gaussian", "GPM fit weight: the paper's Gaussian truncated at h "
                       "(steps from e^-4 to 0 there), or the same minus e^-4 (continuous at h)",
                       choices=("gaussian", "gaussian_c0")),
+        "balance": Key(bool, False, "conservative GPM only: pair vectors balanced by a graph-Laplacian "
+                       "solve so that a uniform state exerts no force (gpmtree.balance)"),
     },
     "smoothing": {
         "mode": Key(str, "fixed", "fixed kernel support h, or h adapted to a neighbour count",
@@ -609,6 +611,9 @@ def _check_scheme(scheme: Mapping[str, Any], given: Mapping[str, Any], ctx: _Con
 
 def _check_viscosity_switch(data: Mapping[str, Mapping[str, Any]], ctx: _Context) -> None:
     sc = data["scheme"]
+    if sc["balance"] and (sc["name"] != "gpm" or sc["form"] != "conservative"):
+        raise SceneError(f"{ctx.where('scheme.balance', 'scheme.form', 'scheme.name')}: scheme.balance = true "
+                         f"is only meaningful with scheme.name = 'gpm' and scheme.form = 'conservative'")
     if data["physics"]["viscosity_switch"] != "none" and (sc["name"] != "gpm" or sc["form"] != "gradient"):
         raise SceneError(f"{ctx.where('physics.viscosity_switch', 'scheme.name', 'scheme.form')}: "
                          f"physics.viscosity_switch = {_show(data['physics']['viscosity_switch'])} is only "

@@ -101,15 +101,15 @@ subroutine gpm_operators_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, o
 end subroutine gpm_operators_api
 
 subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                                      nbf, b, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, db, &
-                                      divb, snn, vrel, nneigh)
+                                      nbf, b, nlam, lam, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, &
+                                      divv, db, divb, snn, vrel, nneigh)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro_conservative
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf, nlam
   integer(i8), intent(in) :: nnz
   real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
-  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot), b(nbf, ntot)
+  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot), b(nbf, ntot), lam(nlam, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps
@@ -117,9 +117,36 @@ subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, r
   real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
   integer(i4), intent(out) :: nneigh(nloc)
   call gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                              nbf, b, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, db, divb, &
-                              snn, vrel, nneigh)
+                              nbf, b, nlam, lam, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, db, &
+                              divb, snn, vrel, nneigh)
 end subroutine gpm_hydro_conservative_api
+
+subroutine gpm_balance_residual_api(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, &
+                                    indices, res)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_balance_residual
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot), wcut, bop(nbo, ndim, ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: res(ndim, nloc)
+  call gpm_balance_residual(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, indices, res)
+end subroutine gpm_balance_residual_api
+
+subroutine gpm_balance_apply_api(ndim, ntot, nloc, pos, mass, rho, h, nc, x, nnz, offsets, indices, y)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_balance_apply
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc, nc
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot), x(nc, ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: y(nc, nloc)
+  call gpm_balance_apply(ndim, ntot, nloc, pos, mass, rho, h, nc, x, nnz, offsets, indices, y)
+end subroutine gpm_balance_apply_api
 
 ! The pre-issue-13 fits (module gpm_gpm_ref), callable only so that benchmarks/bench_fits.py and
 ! the tests compare the fast kernels with them in one process; same arguments as above.

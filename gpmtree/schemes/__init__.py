@@ -19,8 +19,11 @@ SCHEMES: dict[str, type[Scheme]] = {"gpm": GPM, "sph": SPH}
 GPM_FORMS: dict[str, type[Scheme]] = {"gradient": GPM, "conservative": GPMConservative}
 
 
-def make_scheme(name: str, order: int = 1, form: str = "gradient", weight: str = "gaussian") -> Scheme:
+def make_scheme(name: str, order: int = 1, form: str = "gradient", weight: str = "gaussian",
+                balance: bool = False) -> Scheme:
     if name == "gpm":
+        if balance:
+            return GPM_FORMS[form](order=order, weight=weight, balance=True)
         return GPM_FORMS[form](order=order, weight=weight)
     return SCHEMES[name](order=order)
 

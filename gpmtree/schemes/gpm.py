@@ -20,10 +20,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from gpmtree import kernels
+from gpmtree import balance, kernels
 from gpmtree.kernels import HydroRates
 from gpmtree.neighbours import NeighbourList
-from gpmtree.particles import Field, Particles
+from gpmtree.particles import VECTOR, Field, Particles
 from gpmtree.schemes.base import Physics, Scheme
 
 
@@ -41,15 +41,24 @@ class GPM(Scheme):
                                  balsara=phys.viscosity_switch == "balsara")
 
 
+@dataclass
 class GPMConservative(GPM):
     list_mode: ClassVar[str] = "symmetric"
+    balance: bool = False  # scheme.balance: pair vectors balanced (gpmtree.balance)
 
     def fields(self, ndim: int) -> list[Field]:
         # the gradient operators B (nb, ndim) of every particle, ghosts' copies refreshed per
         # evaluation; recomputed from the positions each time, so neither migrated nor saved
         nb = kernels.nbasis(ndim, self.order)
-        return [Field("bop", nb * ndim, ghost=True, migrate=False, checkpoint=False,
-                      doc="GPM gradient operator rows B_i (conservative form)")]
+        out = [Field("bop", nb * ndim, ghost=True, migrate=False, checkpoint=False,
+                     doc="GPM gradient operator rows B_i (conservative form)")]
+        if self.balance:
+            # the balance's solution: the next solve starts from it, so it moves with the particle
+            # and is checkpointed (a restart then takes the same iterations)
+            out += [Field("lam", VECTOR, ghost=True, doc="balance potential lambda (gpmtree.balance)"),
+                    Field("lam_dir", VECTOR, ghost=True, migrate=False, checkpoint=False,
+                          doc="conjugate-gradient direction of the balance solve")]
+        return out
 
     def prepare(self, p: Particles, nl: NeighbourList, phys: Physics) -> None:
         p.eos(phys.gamma)
@@ -58,6 +67,11 @@ class GPMConservative(GPM):
         nb, ndim, n = bloc.shape
         p.bop[:, :n] = bloc.reshape(nb * ndim, n, order="F")
         p.refresh_ghosts(("bop",))  # collective: every rank exchanges, ghosts or not
+        if self.balance:
+            st = balance.solve(p, nl, self.order, self.operators(p), self.weight, getattr(p.halo, "comm", None))
+            self.balance_solves = getattr(self, "balance_solves", 0) + 1
+            self.balance_iterations = getattr(self, "balance_iterations", 0) + st.iterations
+            self.balance_residual_max = max(getattr(self, "balance_residual_max", 0.0), st.residual)
 
     @staticmethod
     def operators(p: Particles) -> np.ndarray:
@@ -67,5 +81,6 @@ class GPMConservative(GPM):
     def rates(self, p: Particles, nl: NeighbourList, phys: Physics) -> HydroRates:
         r = kernels.gpm_hydro_conservative(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
                                            self.operators(p), nl.offsets, nl.indices, phys.alpha, phys.beta,
-                                           phys.epsilon, weight=self.weight, b=p.b if phys.mhd else None)
+                                           phys.epsilon, weight=self.weight, b=p.b if phys.mhd else None,
+                                           lam=p.lam if self.balance else None)
         return replace(r, nfall=self._nfall, nfail=self._nfail)
