@@ -35,6 +35,9 @@ CASES = {
     # ideal MHD, conservative form on pseudo-random particles (Maxwell stress through the adjoint)
     "mhd_vortex_conservative": ("mhd/vortex.toml", "scheme.form=conservative", "time.dt_fixed=2e-3",
                                 "time.t_end=0.1", "output.times=[]"),
+    # balanced conservative form: the graph-Laplacian solve across ranks (reproducible dots)
+    "balanced": ("mhd/vortex.toml", "scheme.form=conservative", "scheme.balance=true", "time.dt_fixed=2e-3",
+                 "time.t_end=0.05", "output.times=[]"),
     # reference SPH (summed density, symmetric lists) on random particles, variable h
     "sph": ("hydro/fig6_sph.toml", "particles.n=[12,12,12]", "time.integrator=kdk", "time.dt_fixed=1e-3",
             "time.t_end=0.05", "output.times=[]"),

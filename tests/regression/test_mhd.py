@@ -61,6 +61,20 @@ def test_uniform_field_stays_at_rest_in_the_gradient_form():
     assert e["db_max"] == 0.0 and e["v_rms"] == 0.0, e
 
 
+def test_uniform_field_on_the_conservative_form_plain_and_balanced():
+    # plain conservative form: a uniform stress pushes disordered particles (the zeroth-order
+    # error SPMHD shares): measured |b - b0|/b0 rms 0.05 and v_rms 0.04 c_s by t = 0.25, beta = 1;
+    # balanced (scheme.balance): the pair vectors sum to zero at every particle, so the state
+    # stays at rest to round-off (measured 1e-13)
+    out = {}
+    for bal in ("false", "true"):
+        _, m = run_scene("mhd/uniform_field.toml", "scheme.form=conservative", f"scheme.balance={bal}",
+                         "time.t_end=0.25", "output.times=[]", "output.plots=false")
+        out[bal] = m["errors"]
+    assert out["false"]["db_rms"] > 1e-3 and out["false"]["v_rms"] > 1e-3, out
+    assert out["true"]["db_max"] < 1e-10 and out["true"]["v_rms"] < 1e-10, out
+
+
 def test_vortex_winds_the_field_as_the_kinematic_solution():
     # 32^2 pseudo-random particles as in fig. 10, a tenth of a turn of the core; no artificial
     # viscosity: with the paper's alpha = 0.05 the shear flow loses 11 % of its kinetic energy
