@@ -34,6 +34,10 @@ CASES = {
     "sph": ("hydro/fig6_sph.toml", "particles.n=[10,10,10]", "time.t_end=0.05", "output.times=[]"),
     # paper's Euler integrator, steepening wave on 16 neighbours
     "euler": ("hydro/steepening.toml", "time.t_end=0.02", "output.times=[]"),
+    # MHD in the balanced conservative form: b and the balance's lambda (the warm start of its
+    # solve) come back from the checkpoint
+    "mhd_balanced": ("mhd/vortex.toml", "particles.n=[16,16]", "smoothing.h=0.246", "scheme.form=conservative",
+                     "scheme.balance=true", "time.t_end=0.15", "output.times=[0.05]"),
 }
 
 
@@ -45,7 +49,8 @@ def _scene(name, *extra):
 def _final(sim) -> dict[str, np.ndarray]:
     p = sim.p
     o = np.argsort(p.ids[: p.nloc])
-    return {k: p.local(k)[..., o].copy() for k in ("pos", "vel", "rho", "u", "h", "ids")}
+    names = ("pos", "vel", "rho", "u", "h", "ids") + tuple(k for k in ("b", "lam") if k in sim.registry)
+    return {k: p.local(k)[..., o].copy() for k in names}
 
 
 def _equal(a, b) -> bool:
