@@ -148,9 +148,9 @@ def stability(out: Path, quick: bool) -> dict:
 FIGURES = {
     "fig7": lambda out, q: fig7(out, q),
     "fig7_64": lambda out, q: fig7(out, q, "fig7_64", ("particles.n=[64,10,10]", "smoothing.h=0.0254"),
-                                   angles=(0.0, 45.0, 90.0)),
+                                   angles=(45.0,)),
     "fig7_random": lambda out, q: fig7(out, q, "fig7_random", ("particles.arrangement=pseudorandom",),
-                                       angles=(0.0, 45.0, 90.0)),
+                                       angles=(45.0,)),
     "fig7_euler": lambda out, q: fig7(out, q, "fig7_euler", ("time.integrator=euler", "time.cfl=0.0125"),
                                       angles=(45.0,), crossings=1.0),
     "fig10": fig10,
