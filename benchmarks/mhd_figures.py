@@ -10,7 +10,8 @@
 * fig10: the vortex to t = 10 (runs/mhd/vortex.toml) for GPM and the reference SPMHD, with the
   paper's alpha = 0.05 and without viscosity;
 * stability: a uniform field at rest on pseudo-random particles (runs/mhd/uniform_field.toml),
-  beta = 10, 1, 0.1, GPM gradient and conservative forms, SPMHD without and with the Borve term,
+  beta = 10, 1, 0.1, GPM gradient, conservative and balanced conservative forms, SPMHD without
+  and with the Borve term,
   to t = --stability-t (default 10 sound crossings of the box; the issue asks 100: the gradient
   form's state is exactly the initial one at every step, and the others have gone unstable or
   saturated long before; --quick: t = 2): |b - b0|/b0 and E_kin/E_th against time.
@@ -106,6 +107,7 @@ STABILITY_T = [10.0]
 
 def stability(out: Path, quick: bool) -> dict:
     methods = (("GPM gradient", []), ("GPM conservative", ["scheme.form=conservative"]),
+               ("GPM balanced", ["scheme.form=conservative", "scheme.balance=true"]),
                ("SPMHD", ["scheme.name=sph", "scheme.order=1"]),
                ("SPMHD + Borve", ["scheme.name=sph", "scheme.order=1", "mhd.tensile_correction=borve"]))
     t_end = 2.0 if quick else STABILITY_T[0]
