@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from gpmtree.keys import Key
 from gpmtree.physics.base import PhysicsModule
-from gpmtree.physics.gravity import NoGravity
+from gpmtree.physics.gravity import ExternalGravity, NoGravity
 from gpmtree.physics.mhd import IdealMHD, NoMHD
 
 PHYSICS: dict[str, dict[str, type[PhysicsModule]]] = {
     "mhd": {"none": NoMHD, "ideal": IdealMHD},
-    "gravity": {"none": NoGravity},
+    "gravity": {"none": NoGravity, "external": ExternalGravity},
 }
 
 
