@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from gpmtree.keys import Key
 from gpmtree.physics.base import PhysicsModule
-from gpmtree.physics.gravity import ExternalGravity, NoGravity
+from gpmtree.physics.gravity import ExternalGravity, NoGravity, SelfGravity
 from gpmtree.physics.mhd import IdealMHD, NoMHD
 
 PHYSICS: dict[str, dict[str, type[PhysicsModule]]] = {
     "mhd": {"none": NoMHD, "ideal": IdealMHD},
-    "gravity": {"none": NoGravity, "external": ExternalGravity},
+    "gravity": {"none": NoGravity, "external": ExternalGravity, "self": SelfGravity},
 }
 
 

@@ -22,7 +22,18 @@ vector, Phi = -g.x); ``harmonic`` a = -omega^2 (x - centre), Phi = omega^2 |x - 
 (G does not enter the last two).  No tree walk.  In 1-D and 2-D the positions are the plane
 z = 0 (y = 0) of the 3-D field, so ``centre`` and ``g`` have domain.dim components.
 
-Self-gravity: see :class:`SelfGravity`.
+Self-gravity (:class:`SelfGravity`): Barnes-Hut on an octree of all particles (quadrupole
+order, geometric or GADGET-2 relative opening, spline softening fixed or from h; 3-D only).
+Across ranks the sources are *replicated*: every evaluation allgathers each particle's position,
+mass and softening (5 numbers), every rank builds the tree of all N particles (its own first)
+and walks it for its own particles only.  So a rank sees all the remote mass exactly: the only
+error is the opening criterion's, and -n 2 differs from -n 1 only because the walk groups a
+rank's own targets (the accepted nodes differ by the grouping; with theta -> 0 both are the
+direct sum, equal to round-off).  Cost: O(N) memory and communication per rank per evaluation
+and an O(N log N) tree build per rank (the walk, the expensive part, is divided among the
+ranks); fine to ~1e6-1e7 particles, beyond which a locally essential tree (remote top nodes
+as pseudo-particles) is the scalable replacement.  No variable-softening correction term (it
+needs dh/drho, which the neighbour-count h of gpmtree does not define smoothly).
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ import numpy as np
 
 from gpmtree import gravity as grav
 from gpmtree.diagnostics import Term
+from gpmtree.errors import InputError
 from gpmtree.keys import LIST_FLOAT, Key, PerDim
 from gpmtree.particles import VECTOR, Field
 from gpmtree.physics.base import PhysicsModule
@@ -85,7 +97,7 @@ class _Gravity(PhysicsModule):
         # local only (ghosts never need them); checkpointed, so that a restart's energy term
         # and the relative opening criterion's |a_old| are those of the run
         return [
-            Field("gacc", VECTOR, ghost=False, snapshot="Acceleration",
+            Field("gacc", VECTOR, ghost=False, snapshot="Acceleration", record=True,
                   doc="gravitational acceleration (part of acc), last evaluation"),
             Field("pot", ghost=False, snapshot="Potential", record=True,
                   doc="gravitational potential Phi per unit mass, last evaluation"),
@@ -148,3 +160,71 @@ class ExternalGravity(_Gravity):
     def field(self, sim: "Simulation") -> tuple[np.ndarray, np.ndarray]:
         p = sim.p
         return self.potential_at(p.pos[:, : p.nloc])
+
+
+class SelfGravity(_Gravity):
+    """Barnes-Hut self-gravity with replicated sources (module docstring)."""
+
+    choice: ClassVar[str] = "self"
+    energy_factor: ClassVar[float] = 0.5
+    SCHEMA: ClassVar[dict[str, Key]] = {
+        **_COMMON,
+        "theta": Key(float, 0.5, "geometric opening angle (a node is accepted when l/d < theta; "
+                     "0: direct summation)", lo=0.0),
+        "criterion": Key(str, "geometric", "node opening: geometric (theta) or GADGET-2's relative "
+                         "criterion G M l^2 / d^4 <= alpha |a_old| (geometric on the first step)",
+                         choices=("geometric", "relative")),
+        "alpha": Key(float, 0.005, "relative criterion's force accuracy alpha", lo=0.0, lo_open=True),
+        "order": Key(int, 2, "multipole order: 1 monopole (+ dipole), 2 quadrupole", lo=1, hi=2),
+        "softening": Key(str, "fixed", "spline softening: a fixed Plummer-equivalent eps, or "
+                         "eps_i = h_i / 2.8 (the spline's support equals the kernel support h)",
+                         choices=("fixed", "h")),
+        "eps": Key(float, 0.01, "fixed Plummer-equivalent softening length eps", lo=0.0),
+    }
+
+    def __init__(self, scene=None):
+        super().__init__(scene)
+        self._tree = None
+        self._mp = None
+        self.last_interactions = 0.0  # mean interactions per particle of the last walk (local)
+        if scene is not None and int(scene["domain"]["dim"]) != 3:
+            raise InputError(f"{scene.path}: physics.gravity = 'self' needs domain.dim = 3, got "
+                             f"{scene['domain']['dim']}")
+        if scene is not None and any(scene["domain"]["periodic"]):
+            raise InputError(f"{scene.path}: physics.gravity = 'self' needs an open domain "
+                             f"(domain.periodic all false): no Ewald summation")
+
+    def softening_length(self, p: "Particles") -> np.ndarray:
+        if self.cfg["softening"] == "h":
+            return p.h[: p.nloc] / grav.SPLINE_H_PER_EPS
+        return np.full(p.nloc, float(self.cfg["eps"]))
+
+    def sources(self, sim: "Simulation") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(pos (3, N), mass (N,), eps (N,)) of all particles, this rank's first (in storage
+        order), then the other ranks' in rank order."""
+        p, n, comm = sim.p, sim.p.nloc, sim.comm
+        cols = np.vstack([p.pos[:, :n], p.mass[:n][None, :], self.softening_length(p)[None, :]])
+        if comm.size > 1:
+            every = comm.allgatherv(cols)
+            off = np.concatenate([[0], np.cumsum(comm.allgather_counts(n))])
+            r = comm.rank
+            cols = np.hstack([every[:, off[r]:off[r + 1]], every[:, :off[r]], every[:, off[r + 1]:]])
+        return (np.asfortranarray(cols[:3]), np.ascontiguousarray(cols[3]),
+                np.ascontiguousarray(cols[4]))
+
+    def field(self, sim: "Simulation") -> tuple[np.ndarray, np.ndarray]:
+        from gpmtree.tree import build_tree
+
+        c = self.cfg
+        n = sim.p.nloc
+        pos, m, eps = self.sources(sim)
+        self._tree = build_tree(pos, np.zeros(pos.shape[1]), reuse=self._tree)
+        self._mp = grav.multipoles(self._tree, m, eps, reuse=self._mp)
+        aold = None
+        if c["criterion"] == "relative":
+            aold = np.ascontiguousarray(np.sqrt(np.sum(sim.p.gacc[:, :n] ** 2, axis=0)))
+        res = grav.accelerations(self._tree, self._mp, n, G=float(c["G"]), theta=float(c["theta"]),
+                                 criterion=str(c["criterion"]), alpha=float(c["alpha"]), aold=aold,
+                                 order=int(c["order"]))
+        self.last_interactions = float(np.mean(res.interactions)) if n else 0.0
+        return res.acc, res.pot

@@ -18,6 +18,10 @@ from gpmtree.scene import SceneError, load_scene
 
 WAVE = RUNS / "hydro" / "soundwave_2d.toml"
 COLLAPSE = RUNS / "gravity" / "collapse_isothermal.toml"
+#: the collapse scene at 1.5 % of its size, in the unit sphere (fixed here: the tests do not
+#: follow the scene file's choices)
+SMALL_COLLAPSE = ("particles.n=[9,9,9]", "problem.radius=1.0", "domain.box=[2.0,2.0,2.0]",
+                  "domain.origin=[-1.0,-1.0,-1.0]", "problem.stretch=1.5", "scheme.order=1")
 SMALL_WAVE = ("particles.n=[32,4]", "smoothing.h=0.0977", "time.t_end=0.05", "output.times=[]")
 
 
@@ -57,22 +61,22 @@ def test_uniform_field_momentum_grows_as_M_g_t():
 
 
 def test_harmonic_and_point_mass_formulas():
-    sim = _sim(COLLAPSE, "particles.n=[8,8,8]", "physics.gravity=external", "gravity.potential=harmonic",
+    sim = _sim(COLLAPSE, *SMALL_COLLAPSE, "physics.gravity=external", "gravity.potential=harmonic",
                "gravity.omega=1.7", "gravity.centre=[0.1,-0.2,0.05]")
     p, n = sim.p, sim.p.nloc
     d = p.pos[:, :n] - np.array([0.1, -0.2, 0.05])[:, None]
     assert np.allclose(p.gacc, -1.7**2 * d, rtol=0, atol=1e-15)
     assert np.allclose(p.pot, 0.5 * 1.7**2 * np.sum(d * d, axis=0), rtol=0, atol=1e-15)
-    sim = _sim(COLLAPSE, "particles.n=[8,8,8]", "gravity.G=2.0", "gravity.mass=1.5", "gravity.r0=0.3")
+    sim = _sim(COLLAPSE, *SMALL_COLLAPSE, "gravity.G=2.0", "gravity.mass=1.5", "gravity.r0=0.3")
     p, n = sim.p, sim.p.nloc
     r = np.linalg.norm(p.pos[:, :n], axis=0)
     gm = 3.0
-    want = -gm / r**3 * (1.0 - np.exp(-((r / 0.3) ** 3))) * p.pos[:, :n]
+    want = gm / r**3 * np.expm1(-((r / 0.3) ** 3)) * p.pos[:, :n]   # 1 - e^-x without cancellation
     assert np.max(np.abs(p.gacc - want)) <= 1e-14 * np.max(np.abs(want))
 
 
 def _energy_run(cfl: float) -> tuple[dict, dict]:
-    sim = _sim(COLLAPSE, "particles.n=[9,9,9]", "problem.start=equilibrium", "problem.eos=adiabatic",
+    sim = _sim(COLLAPSE, *SMALL_COLLAPSE, "problem.start=equilibrium", "problem.eos=adiabatic",
                "physics.gamma=1.6666666666666667", "scheme.form=conservative", "scheme.weight=gaussian_c0",
                "gravity.r0=0.5", "problem.cs=1.2", "physics.alpha=0.1", "physics.beta=0.2",
                f"time.cfl={cfl}", "time.t_end=0.2", "output.plots=false", "output.times=[]")
@@ -103,7 +107,7 @@ def test_energy_with_potential_conserved_in_the_point_mass():
 def test_snapshot_has_gravity_fields(tmp_path):
     import h5py
 
-    sim = Simulation(load_scene(COLLAPSE, ("particles.n=[8,8,8]", "time.t_end=0.01", "output.plots=false",
+    sim = Simulation(load_scene(COLLAPSE, (*SMALL_COLLAPSE, "gravity.r0=0.2", "time.t_end=0.01", "output.plots=false",
                                            "output.times=[]"), problem_schema=problem_schema), outdir=tmp_path)
     sim.run(progress=False)
     with h5py.File(tmp_path / "snap_000.hdf5") as f:
@@ -113,7 +117,7 @@ def test_snapshot_has_gravity_fields(tmp_path):
     r = np.linalg.norm(x, axis=1)
     assert acc.shape == x.shape and pot.shape == r.shape
     # gravitational part only: radial, inward, and equal to eq. 19 (G = M = 1, r0 = 0.2)
-    want = -(1.0 - np.exp(-((r / 0.2) ** 3))) / r**3
+    want = np.expm1(-((r / 0.2) ** 3)) / r**3
     assert np.allclose(acc, want[:, None] * x, rtol=1e-12, atol=0)
     assert np.all(pot < 0.0)
 
