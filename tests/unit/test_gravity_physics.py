@@ -136,3 +136,30 @@ def test_bad_gravity_input(item, msg):
 def test_gravity_keys_refused_without_gravity():
     with pytest.raises(SceneError, match="no effect"):
         load_scene(WAVE, ("gravity.G=2.0",), problem_schema=problem_schema)
+
+
+PLUMMER = RUNS / "gravity" / "plummer_forces.toml"
+
+
+@pytest.mark.parametrize("extra,bound", [
+    (("gravity.theta=0",), 1e-12),                               # the direct sum, other order
+    (("gravity.theta=0.7",), 1e-2),                              # measured p99 2e-3 (N = 500)
+    (("gravity.criterion=relative", "gravity.softening=h"), 1e-2),  # geometric at t = 0
+])
+def test_self_gravity_in_a_run_against_direct_summation(extra, bound):
+    sim = _sim(PLUMMER, "problem.n=500", "output.plots=false", *extra)
+    sim.run(progress=False)
+    for e in sim.rs.output_errors:       # t = 0 and after the step
+        assert e["force_err_p99"] <= bound
+    c = sim.conserved()
+    # the potential-energy term is 1/2 sum m Phi (each pair once): -G M^2 3 pi / (32 a) for the
+    # untruncated sphere (0.2945); the truncated, softened sample is within 3 % of it
+    assert c["potential"] == pytest.approx(0.5 * np.dot(sim.p.mass[: sim.p.nloc], sim.p.pot), rel=1e-12)
+    assert c["potential"] == pytest.approx(-3 * np.pi / 32, rel=0.03)
+
+
+def test_self_gravity_needs_an_open_3d_domain():
+    from gpmtree.errors import InputError
+
+    with pytest.raises(InputError, match="domain.dim = 3"):
+        _sim(WAVE, "physics.gravity=self")

@@ -1,0 +1,73 @@
+"""Self-gravity across ranks (gpmtree/physics/gravity.py, replicated sources): the forces of
+`mpirun -n 2` against one rank on the Plummer scene (1000 particles, written at t = 0).
+
+theta = 0 is the direct sum on both: equal to round-off (bound 1e-10, the issue's; measured
+5e-15).  At theta = 0.5 the two walks group different targets, so they accept different nodes:
+they may differ by the opening criterion's error, no more (the 99th percentile of the
+difference within 1.5x the one-rank 99th-percentile error against direct summation; measured
+on 2000 particles: difference 9.1e-4, error 1.4e-3), and the two-rank forces are as accurate
+as the one-rank ones against the direct sum (99th percentile within 1.5x).
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+from conftest import launch_scene
+
+pytestmark = [pytest.mark.mpi, pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not found")]
+
+SCENE = "gravity/plummer_forces.toml"
+
+
+def _forces(out) -> tuple[np.ndarray, np.ndarray]:
+    """Acceleration (N, 3) and potential (N,) of snapshot 0 (one file or per-rank files), by ID."""
+    ids, acc, pot = [], [], []
+    for f in sorted(out.glob("snap_000*.hdf5")):
+        with h5py.File(f) as h:
+            if "PartType0" not in h:
+                continue
+            ids.append(h["PartType0/ParticleIDs"][:])
+            acc.append(h["PartType0/Acceleration"][:])
+            pot.append(h["PartType0/Potential"][:])
+    o = np.argsort(np.concatenate(ids))
+    return np.concatenate(acc)[o], np.concatenate(pot)[o]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = {}
+    for theta in (0.0, 0.5):
+        for np_ in (None, 2):
+            d = tmp_path_factory.mktemp(f"plummer_{theta}_{np_}")
+            m = launch_scene(SCENE, ["problem.n=1000", f"gravity.theta={theta}", "output.plots=false"], np_, d)
+            out[theta, np_] = (m, *_forces(d))
+    return out
+
+
+def test_two_ranks_equal_one_at_theta_zero(runs):
+    (m1, a1, p1), (m2, a2, p2) = runs[0.0, None], runs[0.0, 2]
+    assert m2["ranks"] == 2 and a1.shape == (1000, 3)
+    rel = np.linalg.norm(a2 - a1, axis=1) / np.linalg.norm(a1, axis=1)
+    assert rel.max() <= 1e-10
+    assert np.max(np.abs(p2 - p1) / np.abs(p1)) <= 1e-10
+    # and both are the direct sum
+    assert m1["errors_at_outputs"][0]["force_err_max"] <= 1e-10
+    assert m2["errors_at_outputs"][0]["force_err_max"] <= 1e-10
+    # the potential energy term (1/2 sum m Phi) is the same total
+    e1 = m1["conserved_totals"]["initial"]["potential"]
+    e2 = m2["conserved_totals"]["initial"]["potential"]
+    assert e1 < 0.0 and abs(e2 - e1) <= 1e-12 * abs(e1)
+
+
+def test_two_ranks_within_the_opening_error(runs):
+    (m1, a1, _), (m2, a2, _) = runs[0.5, None], runs[0.5, 2]
+    err1 = m1["errors_at_outputs"][0]
+    err2 = m2["errors_at_outputs"][0]
+    assert 1e-5 < err1["force_err_p99"] < 1e-2          # a real tree error, not the direct sum
+    rel = np.linalg.norm(a2 - a1, axis=1) / np.linalg.norm(a1, axis=1)
+    assert np.percentile(rel, 99) <= 1.5 * err1["force_err_p99"]
+    assert err2["force_err_p99"] <= 1.5 * err1["force_err_p99"]
