@@ -90,14 +90,15 @@ def potential(scene: Scene, r: np.ndarray) -> np.ndarray:
     return grav.point_mass_potential(r, float(g["G"]) * float(g["mass"]), float(g["r0"]))
 
 
-def _all_points(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Every particle's position (3, N) and volume (N,), in index order (the same on all ranks)."""
-    part, q = scene["particles"], scene["problem"]
+def stretched_sphere(scene: Scene, centre: np.ndarray, R: float, p: float) -> tuple[np.ndarray, np.ndarray]:
+    """The scene's [particles] arrangement over the domain, kept inside |s - centre| < R and
+    stretched radially, r = R (s/R)^p: positions (3, N) and volumes (N,) (the lattice cell's
+    times the Jacobian p (r/s)^3), in index order, the same on all ranks."""
+    part = scene["particles"]
     origin, box = box_of(scene)
     n = tuple(int(v) for v in part["n"])
     s = arrange(part["arrangement"], n, origin, box, part["jitter"], part["seed"])
-    c = centre(scene)[:, None]
-    R, p = float(q["radius"]), float(q["stretch"])
+    c = np.asarray(centre, dtype=float)[:, None]
     d = s - c
     rs = np.sqrt(np.sum(d * d, axis=0))
     keep = (rs < R) & (rs > 0.0)
@@ -105,6 +106,12 @@ def _all_points(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     r = R * (rs / R) ** p
     vol = float(np.prod(box)) / float(np.prod(n)) * p * (r / rs) ** 3
     return np.asfortranarray(c + d * (r / rs)), vol
+
+
+def _all_points(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Every particle's position (3, N) and volume (N,), in index order (the same on all ranks)."""
+    q = scene["problem"]
+    return stretched_sphere(scene, centre(scene), float(q["radius"]), float(q["stretch"]))
 
 
 def count(scene: Scene) -> int:
