@@ -71,3 +71,33 @@ def test_two_ranks_within_the_opening_error(runs):
     rel = np.linalg.norm(a2 - a1, axis=1) / np.linalg.norm(a1, axis=1)
     assert np.percentile(rel, 99) <= 1.5 * err1["force_err_p99"]
     assert err2["force_err_p99"] <= 1.5 * err1["force_err_p99"]
+
+
+def _snapshot(out, number: int) -> dict[str, np.ndarray]:
+    """Every dataset of /PartType0 of snapshot ``number`` (one file or per-rank files), by ID."""
+    cols: dict[str, list] = {}
+    for f in sorted(out.glob(f"snap_{number:03d}*.hdf5")):
+        with h5py.File(f) as h:
+            if "PartType0" not in h:
+                continue
+            for k, v in h["PartType0"].items():
+                cols.setdefault(k, []).append(v[:])
+    o = np.argsort(np.concatenate(cols["ParticleIDs"]))
+    return {k: np.concatenate(v)[o] for k, v in cols.items()}
+
+
+def test_external_gravity_two_ranks_bit_identical(tmp_path):
+    # the collapse scene, reduced (900 particles, adaptive h, 15 fixed steps of the uniform
+    # start's infall): external gravity is per particle and its step limit a minimum, so the
+    # ranks give the same bits, as the hydrodynamics does (tests/mpi/test_mpirun.py)
+    ov = ["particles.n=[12,12,12]", "time.dt_fixed=2e-3", "time.t_end=0.03", "output.times=[]",
+          "output.plots=false", "scheme.order=1"]
+    m1 = launch_scene("gravity/collapse_isothermal.toml", ov, None, tmp_path / "one")
+    m2 = launch_scene("gravity/collapse_isothermal.toml", ov, 2, tmp_path / "two")
+    assert m2["ranks"] == 2 and min(m2["local_particles_per_rank"]) > 0
+    a, b = _snapshot(tmp_path / "one", 1), _snapshot(tmp_path / "two", 1)
+    assert set(a) == set(b) and {"Acceleration", "Potential"} <= set(a)
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+    assert m2["conservation"] == m1["conservation"]
+    assert m2["errors"] == m1["errors"]
