@@ -14,7 +14,7 @@ py.install_sources(['io/__init__.py', 'io/checkpoint.py', 'io/rundir.py', 'io/sn
 py.install_sources(['parallel/__init__.py', 'parallel/comm.py', 'parallel/domain.py', 'parallel/reduce.py'],
   subdir: 'gpmtree/parallel')
 py.install_sources(['problems/__init__.py', 'problems/base.py', 'problems/soundwave.py',
-    'problems/sod.py', 'problems/steepening.py', 'problems/mhd_wave.py', 'problems/collapse.py', 'problems/plummer.py', 'problems/evrard.py'],
+    'problems/sod.py', 'problems/steepening.py', 'problems/mhd_wave.py', 'problems/collapse.py', 'problems/plummer.py', 'problems/evrard.py', 'problems/polytrope.py'],
   subdir: 'gpmtree/problems')
 py.install_sources(['physics/__init__.py', 'physics/base.py', 'physics/gravity.py', 'physics/mhd.py'],
   subdir: 'gpmtree/physics')
