@@ -1,0 +1,37 @@
+"""Evrard collapse (runs/gravity/evrard.toml), reduced to 527 particles and t = 1 (through the
+infall into the bounce): self-gravity drives the collapse, and the total energy with the
+potential term 1/2 sum m Phi is conserved (conservative GPM, kdk).
+
+Measured: E changes by 3.0e-4 of |E| (the full scene, 4186 particles: 2e-4 to t = 1.2); the
+thermal energy grows 9x (0.05 -> 0.45) as the gas falls in; W(0) = -0.652 against the exact
+-2/3 of the unsoftened profile (2.2 %: softening eps = 0.02 and 527 particles).
+"""
+
+from __future__ import annotations
+
+import pytest
+from conftest import run_scene
+
+
+@pytest.fixture(scope="module")
+def evrard():
+    return run_scene("gravity/evrard.toml", "particles.n=[10,10,10]", "time.t_end=1.0", "output.times=[0.5]",
+                     "output.plots=false")
+
+
+def test_evrard_collapses(evrard):
+    _, m = evrard
+    e0, e1 = m["errors_at_outputs"][0], m["errors_at_outputs"][-1]
+    assert e1["t"] == pytest.approx(1.0)
+    assert e0["potential"] == pytest.approx(-2.0 / 3.0, rel=0.05)
+    assert e1["thermal"] > 5.0 * e0["thermal"]          # measured 9x: the infall heats the gas
+    assert e1["potential"] < 1.4 * e0["potential"]      # measured 1.68x deeper
+
+
+def test_evrard_energy_conserved(evrard):
+    _, m = evrard
+    c = m["conservation"]
+    # bound 1e-3 (3x the measured 3.0e-4; the issue's target is 1 % to t = 3); a missing or
+    # mis-scaled potential term would show the whole change of W (0.44 |E|)
+    assert abs(c["energy_rel"]) < 1e-3
+    assert c["energy_rel_max"] < 1e-3
