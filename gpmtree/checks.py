@@ -444,7 +444,10 @@ def check_run(scene: Scene, comm: Any = None) -> int:
 
     size = 1 if comm is None else comm.size
     rank = 0 if comm is None else comm.rank
+    from gpmtree.physics import select as select_physics
+
     problem = get_problem(scene["meta"]["problem"])
+    select_physics(scene)                 # the physics modules' own checks (self-gravity: 3-D, open)
     check_overflow(scene)                 # before the problem multiplies the counts in int64
     n = int(problem.count(scene))
     agree(comm, lambda: check_counts(scene, size, n))     # memory may differ between nodes

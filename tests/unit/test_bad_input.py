@@ -136,7 +136,10 @@ CASES: dict[str, tuple[object, tuple[str, ...], tuple[str, ...]]] = {
     "prefix-dot": (C(), ("--set", "output.prefix=a.b"), ("--set output.prefix=a.b", "'.'")),
     # -- accepted by the schema, not implemented: refused (2)
     "mhd": (scene_text({"physics.mhd": "true"}), (), ("physics.mhd = true", "not available yet")),
-    "gravity-self": (scene_text({"physics.gravity": '"self"'}), (), ("physics.gravity = 'self'", "not available yet")),
+    # -- gravity the scene cannot have (2)
+    "gravity-self-2d": (scene_text({"physics.gravity": '"self"'}), (), ("physics.gravity = 'self'", "domain.dim = 3")),
+    "gravity-g-length": (scene_text({"physics.gravity": '"external"', "gravity.potential": '"uniform"',
+                                     "gravity.g": "[1.0]"}), (), ("gravity.g", "list of 2 floats")),
     # -- neighbours (6)
     "too-few-neighbours-order-2": (scene_text({"scheme.order": "2", "smoothing.h": "0.07"}), (),
                                    ("smoothing.h = 0.07", "too few for scheme.order = 2", "6 coefficients")),

@@ -526,7 +526,7 @@ def test_checkpoint_errors(item: str, expected: str):
 
 
 @pytest.mark.parametrize(("item", "value"), [
-    ("physics.mhd=true", "true"), ("physics.gravity=self", "'self'"),
+    ("physics.mhd=true", "true"),
 ])
 def test_unavailable_physics_is_refused(item: str, value: str):
     key = item.split("=")[0]
