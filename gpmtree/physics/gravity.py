@@ -112,11 +112,16 @@ class _Gravity(PhysicsModule):
         raise NotImplementedError
 
     def add_rates(self, sim: "Simulation") -> None:
+        import time
+
+        t0 = time.perf_counter()
         p, n = sim.p, sim.p.nloc
         acc, pot = self.field(sim)
         p.gacc[...] = acc
         p.pot[...] = pot
         p.acc[:, :n] += acc
+        w = sim.counters.wall   # metrics.json wall_breakdown_s["gravity"] (part of "rates")
+        w["gravity"] = w.get("gravity", 0.0) + time.perf_counter() - t0
 
     def softening_length(self, p: "Particles") -> np.ndarray:
         return p.h
@@ -167,6 +172,7 @@ class SelfGravity(_Gravity):
 
     choice: ClassVar[str] = "self"
     energy_factor: ClassVar[float] = 0.5
+    MONITORS: ClassVar[tuple[str, ...]] = ("interactions_mean",)
     SCHEMA: ClassVar[dict[str, Key]] = {
         **_COMMON,
         "theta": Key(float, 0.5, "geometric opening angle (a node is accepted when l/d < theta; "
@@ -186,7 +192,7 @@ class SelfGravity(_Gravity):
         super().__init__(scene)
         self._tree = None
         self._mp = None
-        self.last_interactions = 0.0  # mean interactions per particle of the last walk (local)
+        self._interactions = np.zeros(0)  # per local particle, of the last walk
         if scene is not None and int(scene["domain"]["dim"]) != 3:
             raise InputError(f"{scene.path}: physics.gravity = 'self' needs domain.dim = 3, got "
                              f"{scene['domain']['dim']}")
@@ -226,5 +232,11 @@ class SelfGravity(_Gravity):
         res = grav.accelerations(self._tree, self._mp, n, G=float(c["G"]), theta=float(c["theta"]),
                                  criterion=str(c["criterion"]), alpha=float(c["alpha"]), aold=aold,
                                  order=int(c["order"]))
-        self.last_interactions = float(np.mean(res.interactions)) if n else 0.0
+        self._interactions = res.interactions.astype(np.float64)
         return res.acc, res.pot
+
+    def monitor(self, sim: "Simulation") -> dict[str, float]:
+        """Mean interactions (particle-node + particle-particle) per particle of the last walk."""
+        if self._interactions.size != sim.p.nloc:   # no walk yet in this session (a restart)
+            return {"interactions_mean": float("nan")}
+        return {"interactions_mean": sim.reducer.mean(self._interactions)}
