@@ -101,6 +101,10 @@ class _Gravity(PhysicsModule):
                   doc="gravitational acceleration (part of acc), last evaluation"),
             Field("pot", ghost=False, snapshot="Potential", record=True,
                   doc="gravitational potential Phi per unit mass, last evaluation"),
+            # |acc| / |gacc|: at rest, |grad P / rho + grad Phi| / |grad Phi|, 0 in hydrostatic
+            # equilibrium (problems read it from the output records)
+            Field("gbalance", ghost=False, record=True,
+                  doc="hydrostatic imbalance |a_total| / |a_grav| at the last evaluation"),
         ]
 
     def terms(self, ndim: int, periodic: np.ndarray) -> list[Term]:
@@ -120,6 +124,9 @@ class _Gravity(PhysicsModule):
         p.gacc[...] = acc
         p.pot[...] = pot
         p.acc[:, :n] += acc
+        g = np.sqrt(np.sum(acc * acc, axis=0))
+        a = np.sqrt(np.sum(p.acc[:, :n] ** 2, axis=0))
+        p.gbalance[...] = np.divide(a, g, out=np.zeros_like(a), where=g > 0.0)
         w = sim.counters.wall   # metrics.json wall_breakdown_s["gravity"] (part of "rates")
         w["gravity"] = w.get("gravity", 0.0) + time.perf_counter() - t0
 

@@ -27,7 +27,10 @@ fraction ``norm_fraction`` of the mass at that time, equals the integral of rho 
 exact).  Adiabatic: rho = (rho_c^(gamma-1) - (gamma-1)/(gamma K) (Phi - Phi(0)))^(1/(gamma-1)),
 rho_c fixed the same way.
 
-Errors at every output: in log-spaced shells from r_min (``problem.r_min``) to the outermost
+Errors at every output: ``balance_median`` and ``balance_p90``, the median and 90th
+percentile over the particles between r_min and r_n of the hydrostatic imbalance
+|grad P/rho + grad Phi| / |grad Phi| (the store's ``gbalance``: |a_total| / |a_grav|; 0 in
+equilibrium, 1 without pressure support); in log-spaced shells from r_min (``problem.r_min``) to the outermost
 particle, those holding >= ``problem.shell_min`` particles: e_k = sum rho_i / sum rho_ref(r_i)
 - 1 (the shell's mean density against the reference at the same points); ``profile_err_max``
 (max |e_k|), ``profile_err_rms`` (rms over the shells), ``shells``; ``kinetic`` (sum m v^2/2)
@@ -231,7 +234,13 @@ def errors(scene: Scene, state: State, t: float, red: Reducer) -> dict:
     r = _radii(scene, state)
     depth = float(exact_sums(red.comm, [state.mass * np.abs(potential(scene, r))])[0])
     kin = _kinetic(state, red)
-    return {
+    bal = {}
+    if "gbalance" in state.extra:   # |grad P/rho + grad Phi| / |grad Phi| over r_min < r < r_n
+        b = state.extra["gbalance"][(r > float(scene["problem"]["r_min"])) & (r < s["r_n"])]
+        ball = b if red.comm is None or red.comm.size == 1 else red.comm.allgatherv(b[None, :])[0]
+        bal = {"balance_median": float(np.median(ball)) if ball.size else float("nan"),
+               "balance_p90": float(np.percentile(ball, 90)) if ball.size else float("nan")}
+    return {**bal,
         "profile_err_max": float(np.max(np.abs(e))) if e.size else float("nan"),
         "profile_err_rms": float(np.sqrt(np.mean(e * e))) if e.size else float("nan"),
         "rho_c_rel": float(e[0]) if e.size else float("nan"),
