@@ -278,9 +278,8 @@ def plot(scene: Scene, records: list[State], path) -> None:
     ax[1].set(xlabel="r (shells holding >= %d particles)" % int(scene["problem"]["shell_min"]),
               ylabel="shell density error (%)", title="profile error")
     ax[1].legend(fontsize=8)
-    t = [rec.t for rec in records]
-    kin = [errors(scene, rec, rec.t, red)["kinetic_rel"] for rec in records]
-    ax[2].semilogy(t, np.maximum(kin, 1e-300), "o-")
+    later = [rec for rec in records if rec.t > 0.0]      # at rest at t = 0
+    ax[2].semilogy([rec.t for rec in later], [errors(scene, rec, rec.t, red)["kinetic_rel"] for rec in later], "o-")
     ax[2].set(xlabel="t", ylabel="kinetic energy / sum m|Phi|", title="residual kinetic energy")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -2,7 +2,8 @@
 infall into the bounce): self-gravity drives the collapse, and the total energy with the
 potential term 1/2 sum m Phi is conserved (conservative GPM, kdk).
 
-Measured: E changes by 3.0e-4 of |E| (the full scene, 4186 particles: 2e-4 to t = 1.2); the
+Measured: E changes by 3.0e-4 of |E| (strict CFL: 1.0e-4; the full scene, 4186 particles: 1.3e-4
+to t = 2.5); the
 thermal energy grows 9x (0.05 -> 0.45) as the gas falls in; W(0) = -0.652 against the exact
 -2/3 of the unsoftened profile (2.2 %: softening eps = 0.02 and 527 particles).
 """
@@ -15,8 +16,11 @@ from conftest import run_scene
 
 @pytest.fixture(scope="module")
 def evrard():
+    # the loose CFL (53 steps; the scene's strict one takes 2800 at this size, the centre's
+    # nearest distances being short): its step only fails late, when the spread of the nearest
+    # distances reaches their mean (the scene's comment)
     return run_scene("gravity/evrard.toml", "particles.n=[10,10,10]", "time.t_end=1.0", "output.times=[0.5]",
-                     "output.plots=false")
+                     "output.plots=false", "time.cfl_mode=loose")
 
 
 def test_evrard_collapses(evrard):

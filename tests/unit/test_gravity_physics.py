@@ -89,9 +89,9 @@ def test_energy_with_potential_conserved_in_the_point_mass():
     # adiabatic gas in equilibrium in eq. 19's well (r0 = 0.5), conservative GPM (pairwise
     # energy exchange): the total kinetic + thermal + potential energy changes only by the kdk
     # time error.  The gas is not exactly balanced at 380 particles, so it moves (kinetic energy
-    # 4e-3 of |W| by t = 0.2, potential +4.9e-3 |W|).  Measured |dE|/|W|: 2.2e-5 at CFL 0.2,
-    # 6.3e-6 at 0.1, 1.7e-6 at 0.05 (second order).  Bounds: 2e-5 at 0.1 (3x), and the
-    # ratio between CFL 0.2 and 0.1 above 3 (4 for a second-order error; measured 3.5): a
+    # 4e-3 of |W| by t = 0.2, potential +4.9e-3 |W|).  Measured |dE|/|W| (the scene's strict
+    # CFL): 5.8e-6 at CFL 0.2, 1.5e-6 at 0.1 (second order).  Bounds: 5e-6 at 0.1 (3x), and the
+    # ratio between CFL 0.2 and 0.1 above 3 (4 for a second-order error; measured 3.8): a
     # missing or wrong potential term would leave an O(1e-3 |W|) change that does not shrink.
     e = {}
     for cfl in (0.2, 0.1):
@@ -100,7 +100,7 @@ def test_energy_with_potential_conserved_in_the_point_mass():
         assert c0["energy"] == pytest.approx(c0["kinetic"] + c0["internal"] + c0["potential"], rel=1e-15)
         assert c1["kinetic"] > 1e-3 * W      # the gas moved: the check is not of a frozen state
         e[cfl] = abs(c1["energy"] - c0["energy"]) / W
-    assert e[0.1] < 2e-5
+    assert e[0.1] < 5e-6
     assert e[0.2] / e[0.1] > 3.0
 
 
