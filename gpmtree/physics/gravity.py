@@ -1,13 +1,249 @@
-"""Gravity (issue "Gravity and collapse"): only the "none" implementation so far; the external
-potentials and Barnes-Hut self-gravity of gpmtree.gravity register here when they are wired."""
+"""Gravity as a physics module (issue "Gravity and collapse"): "none", "external", "self".
+
+``physics.gravity`` selects the implementation; its keys live in the scene section
+``[gravity]``.  Both active implementations
+
+* add the gravitational acceleration to the store's ``acc`` in ``add_rates`` (after the
+  scheme's rates), and keep the gravitational part alone in the field ``gacc`` (snapshot
+  ``/PartType0/Acceleration``, ndim components) and the potential in ``pot`` (snapshot
+  ``/PartType0/Potential``), both of the last force evaluation (kdk: at the drifted positions,
+  which are the step's final ones);
+* add a potential-energy term (kind "energy", so it joins the total energy of
+  gpmtree.diagnostics): ``m Phi`` for an external field, ``m Phi / 2`` for self-gravity (every
+  pair counted once);
+* limit the step as GADGET-2 does (Springel 2005 eq. 34): dt_i = sqrt(2 eta eps_i / |g_i|),
+  with g the gravitational acceleration alone (the hydrodynamics has its CFL) and eps_i the
+  particle's kernel support h_i for an external field, its softening length for self-gravity.
+
+External potentials (gpmtree.gravity, fortran/gravity.f90), G from ``gravity.G`` (code units,
+default 1): ``point_mass`` the smoothed point mass of Maron & Howes (2003) eq. 19,
+a = -G M / r^2 (1 - exp(-(r/r0)^3)) r_hat with Phi(inf) = 0; ``uniform`` a = g (a constant
+vector, Phi = -g.x); ``harmonic`` a = -omega^2 (x - centre), Phi = omega^2 |x - centre|^2 / 2
+(G does not enter the last two).  No tree walk.  In 1-D and 2-D the positions are the plane
+z = 0 (y = 0) of the 3-D field, so ``centre`` and ``g`` have domain.dim components.
+
+Self-gravity (:class:`SelfGravity`): Barnes-Hut on an octree of all particles (quadrupole
+order, geometric or GADGET-2 relative opening, spline softening fixed or from h; 3-D only).
+Across ranks the sources are *replicated*: every evaluation allgathers each particle's position,
+mass and softening (5 numbers), every rank builds the tree of all N particles (its own first)
+and walks it for its own particles only.  So a rank sees all the remote mass exactly: the only
+error is the opening criterion's, and -n 2 differs from -n 1 only because the walk groups a
+rank's own targets (the accepted nodes differ by the grouping; with theta -> 0 both are the
+direct sum, equal to round-off).  Cost: O(N) memory and communication per rank per evaluation
+and an O(N log N) tree build per rank (the walk, the expensive part, is divided among the
+ranks); fine to ~1e6-1e7 particles, beyond which a locally essential tree (remote top nodes
+as pseudo-particles) is the scalable replacement.  No variable-softening correction term (it
+needs dh/drho, which the neighbour-count h of gpmtree does not define smoothly).
+"""
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
+import numpy as np
+
+from gpmtree import gravity as grav
+from gpmtree.diagnostics import Term
+from gpmtree.errors import InputError
+from gpmtree.keys import LIST_FLOAT, Key, PerDim
+from gpmtree.particles import VECTOR, Field
 from gpmtree.physics.base import PhysicsModule
+
+if TYPE_CHECKING:
+    from gpmtree.driver import Simulation
+    from gpmtree.particles import Particles
+
+#: the keys every active implementation has
+_COMMON: dict[str, Key] = {
+    "G": Key(float, 1.0, "gravitational constant in code units", lo=0.0, lo_open=True),
+    "eta": Key(float, 0.025, "accuracy of the gravitational step dt = sqrt(2 eta eps / |g|) "
+               "(GADGET-2's ErrTolIntAccuracy)", lo=0.0, lo_open=True),
+}
+
+
+def pad3(pos: np.ndarray) -> np.ndarray:
+    """Positions (ndim, n) as (3, n) Fortran-ordered, zero beyond ndim (the plane z = 0)."""
+    ndim, n = pos.shape
+    if ndim == 3:
+        return np.asfortranarray(pos, dtype=np.float64)
+    out = np.zeros((3, n), dtype=np.float64, order="F")
+    out[:ndim] = pos
+    return out
+
+
+def step_limit(sim: "Simulation", length: np.ndarray, eta: float) -> float:
+    """min_i sqrt(2 eta length_i / |g_i|) over all ranks (inf where g = 0)."""
+    p, n = sim.p, sim.p.nloc
+    g = np.sqrt(np.sum(p.gacc[:, :n] ** 2, axis=0))
+    with np.errstate(divide="ignore"):
+        dt = np.sqrt(2.0 * eta * length[:n] / g)
+    return -sim.comm.allreduce_max(-float(np.min(dt, initial=np.inf)))
 
 
 class NoGravity(PhysicsModule):
     kind: ClassVar[str] = "gravity"
     SECTION: ClassVar[str] = "gravity"
+
+
+class _Gravity(PhysicsModule):
+    """What the external and the self-gravity share: fields, rates, step limit."""
+
+    kind: ClassVar[str] = "gravity"
+    SECTION: ClassVar[str] = "gravity"
+    #: factor of the potential-energy term: 1 (external), 1/2 (self: pairs counted once)
+    energy_factor: ClassVar[float] = 1.0
+
+    def fields(self, ndim: int) -> list[Field]:
+        # local only (ghosts never need them); checkpointed, so that a restart's energy term
+        # and the relative opening criterion's |a_old| are those of the run
+        return [
+            Field("gacc", VECTOR, ghost=False, snapshot="Acceleration", record=True,
+                  doc="gravitational acceleration (part of acc), last evaluation"),
+            Field("pot", ghost=False, snapshot="Potential", record=True,
+                  doc="gravitational potential Phi per unit mass, last evaluation"),
+            # |acc| / |gacc|: at rest, |grad P / rho + grad Phi| / |grad Phi|, 0 in hydrostatic
+            # equilibrium (problems read it from the output records)
+            Field("gbalance", ghost=False, record=True,
+                  doc="hydrostatic imbalance |a_total| / |a_grav| at the last evaluation"),
+        ]
+
+    def terms(self, ndim: int, periodic: np.ndarray) -> list[Term]:
+        f = self.energy_factor
+        return [Term("potential", "energy", lambda p: f * p.mass[: p.nloc] * p.pot[: p.nloc])]
+
+    def field(self, sim: "Simulation") -> tuple[np.ndarray, np.ndarray]:
+        """Gravitational acceleration (ndim, nloc) and potential (nloc,) of the local particles."""
+        raise NotImplementedError
+
+    def add_rates(self, sim: "Simulation") -> None:
+        import time
+
+        t0 = time.perf_counter()
+        p, n = sim.p, sim.p.nloc
+        acc, pot = self.field(sim)
+        p.gacc[...] = acc
+        p.pot[...] = pot
+        p.acc[:, :n] += acc
+        g = np.sqrt(np.sum(acc * acc, axis=0))
+        a = np.sqrt(np.sum(p.acc[:, :n] ** 2, axis=0))
+        p.gbalance[...] = np.divide(a, g, out=np.zeros_like(a), where=g > 0.0)
+        w = sim.counters.wall   # metrics.json wall_breakdown_s["gravity"] (part of "rates")
+        w["gravity"] = w.get("gravity", 0.0) + time.perf_counter() - t0
+
+    def softening_length(self, p: "Particles") -> np.ndarray:
+        return p.h
+
+    def timestep(self, sim: "Simulation") -> float:
+        return step_limit(sim, self.softening_length(sim.p), float(self.cfg["eta"]))
+
+
+class ExternalGravity(_Gravity):
+    """A fixed external potential (module docstring); no tree walk."""
+
+    choice: ClassVar[str] = "external"
+    SCHEMA: ClassVar[dict[str, Key]] = {
+        **_COMMON,
+        "potential": Key(str, "point_mass", "external potential: eq. 19's smoothed point mass, a "
+                         "uniform field or a harmonic well",
+                         choices=("point_mass", "uniform", "harmonic")),
+        "mass": Key(float, 1.0, "point_mass: the mass M of eq. 19", lo=0.0),
+        "r0": Key(float, 0.1, "point_mass: the smoothing radius r0 of eq. 19", lo=0.0, lo_open=True),
+        "centre": Key(LIST_FLOAT, PerDim(0.0), "point_mass, harmonic: the centre", length="dim"),
+        "g": Key(LIST_FLOAT, PerDim(0.0), "uniform: the acceleration vector g", length="dim"),
+        "omega": Key(float, 1.0, "harmonic: the angular frequency omega", lo=0.0),
+    }
+
+    def potential_at(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(acc (ndim, n), Phi (n,)) of the scene's potential at positions pos (ndim, n)."""
+        c = self.cfg
+        ndim = pos.shape[0]
+        x = pad3(pos)
+        kind = c["potential"]
+        if kind == "point_mass":
+            acc, pot = grav.external_point_mass(x, float(c["G"]) * float(c["mass"]), float(c["r0"]),
+                                                pad3(np.reshape(c["centre"], (ndim, 1)))[:, 0])
+        elif kind == "uniform":
+            acc, pot = grav.external_uniform(x, pad3(np.reshape(c["g"], (ndim, 1)))[:, 0])
+        else:
+            acc, pot = grav.external_harmonic(x, float(c["omega"]),
+                                              pad3(np.reshape(c["centre"], (ndim, 1)))[:, 0])
+        return acc[:ndim], pot
+
+    def field(self, sim: "Simulation") -> tuple[np.ndarray, np.ndarray]:
+        p = sim.p
+        return self.potential_at(p.pos[:, : p.nloc])
+
+
+class SelfGravity(_Gravity):
+    """Barnes-Hut self-gravity with replicated sources (module docstring)."""
+
+    choice: ClassVar[str] = "self"
+    energy_factor: ClassVar[float] = 0.5
+    MONITORS: ClassVar[tuple[str, ...]] = ("interactions_mean",)
+    SCHEMA: ClassVar[dict[str, Key]] = {
+        **_COMMON,
+        "theta": Key(float, 0.5, "geometric opening angle (a node is accepted when l/d < theta; "
+                     "0: direct summation)", lo=0.0),
+        "criterion": Key(str, "geometric", "node opening: geometric (theta) or GADGET-2's relative "
+                         "criterion G M l^2 / d^4 <= alpha |a_old| (geometric on the first step)",
+                         choices=("geometric", "relative")),
+        "alpha": Key(float, 0.005, "relative criterion's force accuracy alpha", lo=0.0, lo_open=True),
+        "order": Key(int, 2, "multipole order: 1 monopole (+ dipole), 2 quadrupole", lo=1, hi=2),
+        "softening": Key(str, "fixed", "spline softening: a fixed Plummer-equivalent eps, or "
+                         "eps_i = h_i / 2.8 (the spline's support equals the kernel support h)",
+                         choices=("fixed", "h")),
+        "eps": Key(float, 0.01, "fixed Plummer-equivalent softening length eps", lo=0.0),
+    }
+
+    def __init__(self, scene=None):
+        super().__init__(scene)
+        self._tree = None
+        self._mp = None
+        self._interactions = np.zeros(0)  # per local particle, of the last walk
+        if scene is not None and int(scene["domain"]["dim"]) != 3:
+            raise InputError(f"{scene.path}: physics.gravity = 'self' needs domain.dim = 3, got "
+                             f"{scene['domain']['dim']}")
+        if scene is not None and any(scene["domain"]["periodic"]):
+            raise InputError(f"{scene.path}: physics.gravity = 'self' needs an open domain "
+                             f"(domain.periodic all false): no Ewald summation")
+
+    def softening_length(self, p: "Particles") -> np.ndarray:
+        if self.cfg["softening"] == "h":
+            return p.h[: p.nloc] / grav.SPLINE_H_PER_EPS
+        return np.full(p.nloc, float(self.cfg["eps"]))
+
+    def sources(self, sim: "Simulation") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(pos (3, N), mass (N,), eps (N,)) of all particles, this rank's first (in storage
+        order), then the other ranks' in rank order."""
+        p, n, comm = sim.p, sim.p.nloc, sim.comm
+        cols = np.vstack([p.pos[:, :n], p.mass[:n][None, :], self.softening_length(p)[None, :]])
+        if comm.size > 1:
+            every = comm.allgatherv(cols)
+            off = np.concatenate([[0], np.cumsum(comm.allgather_counts(n))])
+            r = comm.rank
+            cols = np.hstack([every[:, off[r]:off[r + 1]], every[:, :off[r]], every[:, off[r + 1]:]])
+        return (np.asfortranarray(cols[:3]), np.ascontiguousarray(cols[3]),
+                np.ascontiguousarray(cols[4]))
+
+    def field(self, sim: "Simulation") -> tuple[np.ndarray, np.ndarray]:
+        from gpmtree.tree import build_tree
+
+        c = self.cfg
+        n = sim.p.nloc
+        pos, m, eps = self.sources(sim)
+        self._tree = build_tree(pos, np.zeros(pos.shape[1]), reuse=self._tree)
+        self._mp = grav.multipoles(self._tree, m, eps, reuse=self._mp)
+        aold = None
+        if c["criterion"] == "relative":
+            aold = np.ascontiguousarray(np.sqrt(np.sum(sim.p.gacc[:, :n] ** 2, axis=0)))
+        res = grav.accelerations(self._tree, self._mp, n, G=float(c["G"]), theta=float(c["theta"]),
+                                 criterion=str(c["criterion"]), alpha=float(c["alpha"]), aold=aold,
+                                 order=int(c["order"]))
+        self._interactions = res.interactions.astype(np.float64)
+        return res.acc, res.pot
+
+    def monitor(self, sim: "Simulation") -> dict[str, float]:
+        """Mean interactions (particle-node + particle-particle) per particle of the last walk."""
+        if self._interactions.size != sim.p.nloc:   # no walk yet in this session (a restart)
+            return {"interactions_mean": float("nan")}
+        return {"interactions_mean": sim.reducer.mean(self._interactions)}

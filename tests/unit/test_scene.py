@@ -525,19 +525,13 @@ def test_checkpoint_errors(item: str, expected: str):
     assert error_of(MINIMAL, [item]) == f"--set {item}: {expected}"
 
 
-def _unregistered_gravity() -> list[str]:
+def test_every_gravity_model_the_schema_names_is_registered():
+    # scene.UNAVAILABLE refuses the models gpmtree.physics has not registered: none left
     from gpmtree.physics import PHYSICS
-    from gpmtree.scene import CORE_SCHEMA
+    from gpmtree.scene import CORE_SCHEMA, UNAVAILABLE
 
-    return [c for c in CORE_SCHEMA["physics"]["gravity"].choices if c not in PHYSICS["gravity"]]
-
-
-@pytest.mark.parametrize("model", _unregistered_gravity() or [pytest.param("-", marks=pytest.mark.skip)])
-def test_unavailable_physics_is_refused(model: str):
-    item = f"physics.gravity={model}"
-    message = error_of(MINIMAL, [item])
-    assert message.startswith(f"--set {item}: physics.gravity = '{model}' is not available yet (issue '")
-    assert load_text(MINIMAL, PATH, ["physics.gravity=none"])
+    assert set(CORE_SCHEMA["physics"]["gravity"].choices) == set(PHYSICS["gravity"])
+    assert UNAVAILABLE["physics.gravity"][0] == ()
 
 
 def test_mhd_is_available_and_owns_its_section():
