@@ -1,7 +1,7 @@
 """Global time step from the CFL condition, loose or strict (Maron & Howes 2003 appendix D).
 
 dt = f_CFL * dx / |v|, with
-* loose:  dx = mean(s) - std(s) of the nearest-neighbour separations s_i and
+* loose:  dx = mean(s) - std(s) of the nearest-neighbour separations s_i (at least min(s)) and
           |v| = max(v_f, max_i |v_i|), v_f the fastest wave speed (c_s for hydro);
 * strict: min over particles of s_i / max(v_f,i, v_rel,i), v_rel the speed relative to the
           nearest neighbour.
@@ -27,8 +27,11 @@ def cfl_timestep(mode: str, cfl: float, snn: np.ndarray, vrel: np.ndarray, cs: n
         mean = exact_sum(comm, s) / n
         var = max(exact_sum(comm, (s - mean) ** 2) / n, 0.0)
         dx = mean - np.sqrt(var)
-        if dx <= 0.0:
-            dx = comm.allreduce_min(float(np.min(s, initial=np.inf)))
+        # mean - std falls to 0+ when the spread of the separations reaches their mean (centrally
+        # concentrated particles: a collapse): the smallest separation bounds it from below
+        smin = comm.allreduce_min(float(np.min(s, initial=np.inf)))
+        if dx < smin:
+            dx = smin
         vmax = max(comm.allreduce_max(float(np.max(cs, initial=0.0))),
                    comm.allreduce_max(float(np.sqrt(np.max(np.sum(vel * vel, axis=0), initial=0.0)))))
         return cfl * dx / vmax

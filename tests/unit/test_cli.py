@@ -32,13 +32,13 @@ def test_list_shows_scenes_with_descriptions():
 
 def test_list_marks_a_scene_that_would_not_run(tmp_path):
     good = (RUNS / "hydro/soundwave_2d.toml").read_text()
-    (tmp_path / "mhd.toml").write_text(good.replace("[physics]", "[physics]\nmhd = true"))
+    (tmp_path / "mhd.toml").write_text(good.replace("[physics]", "[mhd]\ntensile_correction = 'borve'\n\n[physics]"))
     (tmp_path / "few.toml").write_text(good.replace("h = 0.0488496", "h = 0.01"))
     (tmp_path / "ok.toml").write_text(good)
     r = gpmtree("list", env={"GPMTREE_RUNS": str(tmp_path)})
     assert r.returncode == 0, r.stderr
     rows = dict(ln.split(None, 1) for ln in r.stdout.strip().splitlines())
-    assert rows["mhd.toml"].startswith("(invalid: ") and "physics.mhd = true is not available yet" in rows["mhd.toml"]
+    assert rows["mhd.toml"].startswith("(invalid: ") and "no effect with physics.mhd = false" in rows["mhd.toml"]
     assert rows["few.toml"].startswith("(invalid: ") and "too few for scheme.order = 2" in rows["few.toml"]
     assert not rows["ok.toml"].startswith("(invalid")
 
