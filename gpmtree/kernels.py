@@ -97,11 +97,12 @@ class HydroRates:
     divb: np.ndarray | None = None  # (nloc,) the fitted div b, MHD only
 
 
-def _field(b: np.ndarray | None, ntot: int) -> np.ndarray:
-    """The magnetic field argument: b (nbf, ntot) checked, or an empty (0, ntot) one (hydro)."""
-    if b is None:
+def _optional(name: str, a: np.ndarray | None, ntot: int) -> np.ndarray:
+    """An optional per-particle array argument (the field b, the balance's lam): a checked
+    (k, ntot) array, or an empty (0, ntot) one when absent (the kernels' k = 0)."""
+    if a is None:
         return np.zeros((0, ntot), order="F")
-    return check("b", b, F64)
+    return check(name, a, F64)
 
 
 def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta, eps,
@@ -116,7 +117,7 @@ def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, 
         check(n, a, F64)
     check("offsets", offsets, I64)
     check("indices", indices, I32)
-    bf = _field(b, pos.shape[1])
+    bf = _optional("b", b, pos.shape[1])
     acc, drho, de, _divv, db, divb, snn, vrel, nn, nfall, nfail = _k.gpm_hydro_api(
         order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bf, offsets, indices, alpha, beta, eps,
         rcond_min, nu, eta, int(bool(balsara)))
@@ -203,8 +204,8 @@ def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets
         check(n, a, F64)
     check("offsets", offsets, I64)
     check("indices", indices, I32)
-    bf = _field(b, pos.shape[1])
-    lf = np.zeros((0, pos.shape[1]), order="F") if lam is None else check("lam", lam, F64)
+    bf = _optional("b", b, pos.shape[1])
+    lf = _optional("lam", lam, pos.shape[1])
     acc, drho, de, _divv, db, divb, snn, vrel, nn = _k.gpm_hydro_conservative_api(
         order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bop, bf, lf, offsets, indices, alpha, beta,
         eps)

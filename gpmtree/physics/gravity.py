@@ -38,6 +38,7 @@ needs dh/drho, which the neighbour-count h of gpmtree does not define smoothly).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -85,7 +86,7 @@ class NoGravity(PhysicsModule):
     SECTION: ClassVar[str] = "gravity"
 
 
-class _Gravity(PhysicsModule):
+class _Gravity(PhysicsModule, ABC):
     """What the external and the self-gravity share: fields, rates, step limit."""
 
     kind: ClassVar[str] = "gravity"
@@ -111,9 +112,9 @@ class _Gravity(PhysicsModule):
         f = self.energy_factor
         return [Term("potential", "energy", lambda p: f * p.mass[: p.nloc] * p.pot[: p.nloc])]
 
+    @abstractmethod
     def field(self, sim: "Simulation") -> tuple[np.ndarray, np.ndarray]:
         """Gravitational acceleration (ndim, nloc) and potential (nloc,) of the local particles."""
-        raise NotImplementedError
 
     def add_rates(self, sim: "Simulation") -> None:
         import time
