@@ -36,7 +36,7 @@ module gpm_gpm
   integer, parameter :: nbx = 20
   real(dp), parameter :: pi = 3.14159265358979323846_dp
   public :: nbasis, gpm_fit_fields, gpm_hydro, gpm_operators, gpm_hydro_conservative, max_row, &
-            gpm_balance_residual, gpm_balance_apply
+            gpm_balance_residual, gpm_balance_weights, gpm_balance_apply
 
 contains
 
@@ -845,31 +845,55 @@ contains
     end do
   end subroutine gpm_balance_residual
 
-  !> The balance's graph Laplacian: y_k = sum_j s_kj (x_k - x_j) for the nloc local particles
-  !> (x over local particles and ghosts), symmetric positive semi-definite over the whole set.
-  subroutine gpm_balance_apply(ndim, ntot, nloc, pos, mass, rho, h, nc, x, nnz, offsets, indices, y)
-    integer, intent(in) :: ndim, ntot, nloc, nc
+  !> The balance's pair weights s_kj (balance_weight) along the symmetric list, zero for the
+  !> self entry and beyond the pair's range, and the Laplacian's diagonal d_k = sum_j s_kj (the
+  !> Jacobi preconditioner of the solve): computed once per solve, so that each iteration of
+  !> gpm_balance_apply is a plain sparse product.
+  subroutine gpm_balance_weights(ndim, ntot, nloc, pos, mass, rho, h, nnz, offsets, indices, s, diag)
+    integer, intent(in) :: ndim, ntot, nloc
     integer(i8), intent(in) :: nnz
-    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot), x(nc, ntot)
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
-    real(dp), intent(out) :: y(nc, nloc)
+    real(dp), intent(out) :: s(nnz), diag(nloc)
     integer :: k, j, d
     integer(i8) :: kk
-    real(dp) :: r2, sw, vk
+    real(dp) :: r2, vk
 
     do k = 1, nloc
       vk = mass(k)/rho(k)
-      y(:, k) = 0.0_dp
+      diag(k) = 0.0_dp
       do kk = offsets(k) + 1, offsets(k + 1)
         j = indices(kk) + 1
+        s(kk) = 0.0_dp
         if (j == k) cycle
         r2 = 0.0_dp
         do d = 1, ndim
           r2 = r2 + (pos(d, j) - pos(d, k))**2
         end do
-        sw = balance_weight(r2, h(k), h(j), vk, mass(j)/rho(j))
-        if (sw > 0.0_dp) y(:, k) = y(:, k) + sw*(x(:, k) - x(:, j))
+        s(kk) = balance_weight(r2, h(k), h(j), vk, mass(j)/rho(j))
+        diag(k) = diag(k) + s(kk)
+      end do
+    end do
+  end subroutine gpm_balance_weights
+
+  !> The balance's graph Laplacian: y_k = sum_j s_kj (x_k - x_j) for the nloc local particles,
+  !> s the weights of gpm_balance_weights (same list), x covering local particles and ghosts.
+  subroutine gpm_balance_apply(ntot, nloc, nc, x, nnz, s, offsets, indices, y)
+    integer, intent(in) :: ntot, nloc, nc
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: x(nc, ntot), s(nnz)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz)
+    real(dp), intent(out) :: y(nc, nloc)
+    integer :: k, j
+    integer(i8) :: kk
+
+    do k = 1, nloc
+      y(:, k) = 0.0_dp
+      do kk = offsets(k) + 1, offsets(k + 1)
+        j = indices(kk) + 1
+        y(:, k) = y(:, k) + s(kk)*(x(:, k) - x(:, j))
       end do
     end do
   end subroutine gpm_balance_apply

@@ -10,9 +10,11 @@ and energy conserved pair by pair) and makes sum_j (D_kj - D_jk) = R_k - (L lam)
 graph Laplacian (L x)_k = sum_j s_kj (x_k - x_j) of the neighbour graph.  So lam solves
 L lam = R: a sparse, symmetric positive semi-definite system (its null space the constants,
 orthogonal to R, whose global sum is zero pair by pair), one right-hand side per dimension,
-solved here by conjugate gradients across ranks: the halo refreshes the search direction on
-the ghosts each iteration, every dot product is a reproducible sum (the same bits for any
-rank count), and the previous evaluation's lam is the starting guess.
+solved here by Jacobi-preconditioned conjugate gradients across ranks: the pair weights and
+the diagonal are computed once per solve, the halo refreshes the search direction on the ghosts
+each iteration, every dot product is a reproducible sum (the same bits for any rank count), and
+the start is the linear extrapolation 2 lam_n - lam_(n-1) of the last two evaluations' solutions
+(lam changes smoothly with the positions, so the start's residual is O(dt^2) rather than O(dt)).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 
 from gpmtree import kernels
 from gpmtree.neighbours import NeighbourList
-from gpmtree.parallel.reduce import exact_sum, exact_sums
+from gpmtree.parallel.reduce import exact_sums
 from gpmtree.particles import Particles
 
 #: relative 2-norm residual at which the solve stops (the residual force of a uniform pressure P is
@@ -39,36 +41,47 @@ class BalanceStats:
     imbalance: float = 0.0  # 2-norm of R relative to sum |V_k G_kj| (how unbalanced the plain form is)
 
 
-def _dot(comm, a: np.ndarray, b: np.ndarray) -> float:
-    return exact_sum(comm, np.ascontiguousarray((a * b).ravel()))
+def _dots(comm, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
+    """Global dot products of the pairs, reproducible, in one reduction."""
+    return [float(x) for x in exact_sums(comm, [np.ascontiguousarray((a * b).ravel()) for a, b in pairs])]
 
 
-def cg(res: np.ndarray, lam: np.ndarray, direction: np.ndarray, apply, dot, tol: float = TOLERANCE,
-       maxiter: int = MAX_ITERATIONS) -> BalanceStats:
-    """Conjugate gradients for L lam = res from lam (updated in place; both (ndim, nloc)).
-    ``direction`` is the storage of the search direction (its local part); ``apply(name)``
-    returns L x for x = "lam" or "direction" (refreshing ghosts as needed); ``dot`` the global
-    dot product."""
+def cg(res: np.ndarray, lam: np.ndarray, direction: np.ndarray, apply, dots, tol: float = TOLERANCE,
+       maxiter: int = MAX_ITERATIONS, diag: np.ndarray | None = None) -> BalanceStats:
+    """Conjugate gradients for L lam = res from lam (updated in place; both (ndim, nloc)),
+    preconditioned by the diagonal ``diag`` (nloc,) of L when given (Jacobi; entries <= 0 taken
+    as 1).  ``direction`` is the storage of the search direction (its local part);
+    ``apply(name)`` returns L x for x = "lam" or "direction" (refreshing ghosts as needed);
+    ``dots(pairs)`` the global dot products of a list of (a, b) pairs (one reduction).  Stops at |res - L lam| <= tol |res| (2-norms)."""
     stats = BalanceStats()
-    rnorm = np.sqrt(dot(res, res))
+    rnorm = np.sqrt(dots([(res, res)])[0])
     if rnorm == 0.0:
         lam[...] = 0.0
         return stats
+    inv = None if diag is None else np.where(diag > 0.0, 1.0 / np.where(diag > 0.0, diag, 1.0), 1.0)
     r = res - apply("lam")
-    rr = dot(r, r)
-    direction[...] = r
+    z = r if inv is None else r * inv
+    if inv is None:
+        rz = rr = dots([(r, r)])[0]
+    else:
+        rz, rr = dots([(r, z), (r, r)])
+    direction[...] = z
     it = 0
     while np.sqrt(rr) > tol * rnorm and it < maxiter:
         ap = apply("direction")
-        pap = dot(direction, ap)
+        pap = dots([(direction, ap)])[0]
         if not pap > 0.0:
             break
-        alpha = rr / pap
+        alpha = rz / pap
         lam += alpha * direction
         r -= alpha * ap
-        rr_new = dot(r, r)
-        direction[...] = r + (rr_new / rr) * direction
-        rr = rr_new
+        if inv is None:
+            rz_new = rr = dots([(r, r)])[0]
+        else:
+            z = r * inv
+            rz_new, rr = dots([(r, z), (r, r)])
+        direction[...] = z + (rz_new / rz) * direction
+        rz = rz_new
         it += 1
     stats.iterations, stats.residual = it, float(np.sqrt(rr) / rnorm)
     return stats
@@ -87,18 +100,26 @@ def residual(p: Particles, nl: NeighbourList, order: int, bop: np.ndarray, weigh
 def solve(p: Particles, nl: NeighbourList, order: int, bop: np.ndarray, weight: str, comm,
           tol: float = TOLERANCE, maxiter: int = MAX_ITERATIONS) -> BalanceStats:
     """Solve L lam = R for the store's field ``lam`` (local particles; ghosts refreshed on
-    return), from its current value; ``lam_dir`` holds the search direction (with ghosts).
-    Collective."""
+    return), starting from 2 lam - lam_prev (``lam_prev`` the solution before, then updated);
+    ``lam_dir`` holds the search direction (with ghosts).  Collective."""
     n = p.nloc
     res = residual(p, nl, order, bop, weight, comm)
+    s, diag = kernels.gpm_balance_weights(p.pos, p.mass, p.rho, p.h, nl.offsets, nl.indices)
     names = {"lam": "lam", "direction": "lam_dir"}
 
     def apply(which: str) -> np.ndarray:
         name = names[which]
         p.refresh_ghosts((name,))
-        return kernels.gpm_balance_apply(p.pos, p.mass, p.rho, p.h, getattr(p, name), nl.offsets, nl.indices)
+        return kernels.gpm_balance_apply(s, getattr(p, name), nl.offsets, nl.indices)
 
-    lam, direction = p.lam[:, :n], p.lam_dir[:, :n]   # views: updated in place
-    stats = cg(res, lam, direction, apply, lambda a, b: _dot(comm, a, b), tol, maxiter)
+    lam, direction, prev = p.lam[:, :n], p.lam_dir[:, :n], p.lam_prev   # views: updated in place
+    big = float(np.max(np.abs(lam), initial=0.0))
+    first = (comm.allreduce_max(big) if comm is not None else big) == 0.0  # no solution yet
+    start = 2.0 * lam - prev
+    prev[...] = lam
+    lam[...] = start
+    stats = cg(res, lam, direction, apply, lambda pairs: _dots(comm, pairs), tol, maxiter, diag=diag)
+    if first:
+        prev[...] = lam  # the next start is this solution, not twice it
     p.refresh_ghosts(("lam",))
     return stats

@@ -222,10 +222,21 @@ def gpm_balance_residual(order, pos, mass, rho, h, bop, offsets, indices, weight
     return _k.gpm_balance_residual_api(order, pos, mass, rho, h, weight_cut(weight), bop, offsets, indices)
 
 
-def gpm_balance_apply(pos, mass, rho, h, x, offsets, indices) -> np.ndarray:
-    """y_k = sum_j s_kj (x_k - x_j) (nc, nloc), the balance's graph Laplacian (fortran/gpm.f90)."""
-    for n, a in (("pos", pos), ("mass", mass), ("rho", rho), ("h", h), ("x", x)):
+def gpm_balance_weights(pos, mass, rho, h, offsets, indices) -> tuple[np.ndarray, np.ndarray]:
+    """The balance's pair weights s_kj along the list (nnz,) and the diagonal sum_j s_kj (nloc,)
+    of its graph Laplacian (fortran/gpm.f90)."""
+    for n, a in (("pos", pos), ("mass", mass), ("rho", rho), ("h", h)):
         check(n, a, F64)
     check("offsets", offsets, I64)
     check("indices", indices, I32)
-    return _k.gpm_balance_apply_api(pos, mass, rho, h, x, offsets, indices)
+    return _k.gpm_balance_weights_api(pos, mass, rho, h, offsets, indices)
+
+
+def gpm_balance_apply(s, x, offsets, indices) -> np.ndarray:
+    """y_k = sum_j s_kj (x_k - x_j) (nc, nloc), the balance's graph Laplacian, with s from
+    gpm_balance_weights over the same list (fortran/gpm.f90)."""
+    check("s", s, F64)
+    check("x", x, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    return _k.gpm_balance_apply_api(x, s, offsets, indices)

@@ -135,17 +135,30 @@ subroutine gpm_balance_residual_api(ndim, ntot, nloc, order, pos, mass, rho, h, 
   call gpm_balance_residual(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, indices, res)
 end subroutine gpm_balance_residual_api
 
-subroutine gpm_balance_apply_api(ndim, ntot, nloc, pos, mass, rho, h, nc, x, nnz, offsets, indices, y)
+subroutine gpm_balance_weights_api(ndim, ntot, nloc, pos, mass, rho, h, nnz, offsets, indices, s, diag)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_balance_weights
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: s(nnz), diag(nloc)
+  call gpm_balance_weights(ndim, ntot, nloc, pos, mass, rho, h, nnz, offsets, indices, s, diag)
+end subroutine gpm_balance_weights_api
+
+subroutine gpm_balance_apply_api(ntot, nloc, nc, x, nnz, s, offsets, indices, y)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_balance_apply
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, nc
+  integer, intent(in) :: ntot, nloc, nc
   integer(i8), intent(in) :: nnz
-  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot), x(nc, ntot)
+  real(dp), intent(in) :: x(nc, ntot), s(nnz)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(out) :: y(nc, nloc)
-  call gpm_balance_apply(ndim, ntot, nloc, pos, mass, rho, h, nc, x, nnz, offsets, indices, y)
+  call gpm_balance_apply(ntot, nloc, nc, x, nnz, s, offsets, indices, y)
 end subroutine gpm_balance_apply_api
 
 ! The pre-issue-13 fits (module gpm_gpm_ref), callable only so that benchmarks/bench_fits.py and
@@ -219,3 +232,15 @@ subroutine gpm_hydro_conservative_ref_api(ndim, ntot, nloc, order, pos, vel, mas
   call gpm_hydro_conservative_ref(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
                               nnz, offsets, indices, alpha, beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
 end subroutine gpm_hydro_conservative_ref_api
+
+!> Integer chunk sums of the reproducible global sums (gpmtree.parallel.reduce, fortran/reduce.f90).
+subroutine exact_chunks_api(n, k, levels, bits, x, e, out)
+  use gpm_kinds, only: dp, i8
+  use gpm_reduce, only: exact_chunks
+  implicit none
+  integer, intent(in) :: n, k, levels, bits
+  real(dp), intent(in) :: x(n, k)
+  integer(i8), intent(in) :: e(k)
+  integer(i8), intent(out) :: out(levels, k)
+  call exact_chunks(n, k, levels, bits, x, e, out)
+end subroutine exact_chunks_api

@@ -26,9 +26,9 @@ LEVELS = 4
 CHUNK_BITS = 32
 
 
-def _chunks(x: np.ndarray, e: np.ndarray) -> np.ndarray:
+def _chunks_numpy(x: np.ndarray, e: np.ndarray) -> np.ndarray:
     """(k, LEVELS) int64 sums of the integer chunks of the rows of x (k, n) on the grids
-    2**(e_i - 32 (l+1))."""
+    2**(e_i - 32 (l+1)): the reference of the Fortran kernel _chunks uses."""
     out = np.zeros((x.shape[0], LEVELS), dtype=np.int64)
     r = np.ldexp(x, -e[:, None])  # |r| < 1, exact (a power-of-two scaling)
     for lev in range(LEVELS):
@@ -37,6 +37,14 @@ def _chunks(x: np.ndarray, e: np.ndarray) -> np.ndarray:
         out[:, lev] = np.sum(q.astype(np.int64), axis=1)
         r -= q  # exact: |r| <= 0.5
     return out
+
+
+def _chunks(x: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """_chunks_numpy's sums from the Fortran kernel (fortran/reduce.f90), the same integers."""
+    from gpmtree import _kernels
+
+    xt = np.asfortranarray(np.asarray(x, dtype=np.float64).T)  # (n, k): no copy for a C-ordered x
+    return _kernels.exact_chunks_api(LEVELS, CHUNK_BITS, xt, np.asarray(e, dtype=np.int64)).T
 
 
 def exact_sums(comm: Comm | None, columns: list[np.ndarray]) -> np.ndarray:

@@ -56,6 +56,8 @@ class GPMConservative(GPM):
             # the balance's solution: the next solve starts from it, so it moves with the particle
             # and is checkpointed (a restart then takes the same iterations)
             out += [Field("lam", VECTOR, ghost=True, doc="balance potential lambda (gpmtree.balance)"),
+                    Field("lam_prev", VECTOR, ghost=False, doc="the balance's lambda one evaluation "
+                          "earlier (the solve starts from the extrapolation 2 lam - lam_prev)"),
                     Field("lam_dir", VECTOR, ghost=True, migrate=False, checkpoint=False,
                           doc="conjugate-gradient direction of the balance solve")]
         return out

@@ -33,12 +33,14 @@ def solve(order, pos, mass, rho, h, bop, sof, six, tol=balance.TOLERANCE):
     res -= res.mean(axis=1, keepdims=True)
     lam = np.zeros_like(res, order="F")
     direction = np.zeros_like(res, order="F")
+    s, diag = kernels.gpm_balance_weights(pos, mass, rho, h, sof, six)
 
     def apply(which):
         x = lam if which == "lam" else direction
-        return kernels.gpm_balance_apply(pos, mass, rho, h, np.asfortranarray(x), sof, six)
+        return kernels.gpm_balance_apply(s, np.asfortranarray(x), sof, six)
 
-    st = balance.cg(res, lam, direction, apply, lambda a, b: float(np.sum(a * b)), tol)
+    st = balance.cg(res, lam, direction, apply, lambda pairs: [float(np.sum(a * b)) for a, b in pairs], tol,
+                    diag=diag)
     return lam, st, res
 
 

@@ -86,6 +86,25 @@ def test_exact_sum_is_correctly_rounded_and_order_free(rng):
     assert exact_sum(None, y) == 2.0 and float(np.sum(y)) != 2.0
 
 
+def test_fortran_chunks_equal_the_numpy_reference(rng):
+    """The Fortran chunk sums (fortran/reduce.f90) are the numpy reference's integers exactly:
+    values across the exponent range, subnormal scalings, exact ties at every level (round half
+    to even) and the extreme exponents of the column factor."""
+    from gpmtree.parallel import reduce as R
+
+    n = 3000
+    scales = np.array([[1e-300], [1.0], [1e300], [1e-310], [1.0]])
+    x = rng.standard_normal((5, n)) * scales
+    x[:, : n // 3] *= 1e-17
+    # ties: k + 1/2 at the first level's grid (2**-32 of 2**e), then at the second's
+    x[4, : n // 2] = (rng.integers(-2**30, 2**30, n // 2) + 0.5) * 2.0**-32
+    x[4, n // 2:] = (rng.integers(-2**30, 2**30, n - n // 2) * 2.0**32 + 0.5) * 2.0**-64
+    x[4, 0] = 0.75  # the column's e = 0, so the grids above are the chunks' own
+    e = np.array([np.frexp(np.max(np.abs(r)))[1] for r in x], dtype=np.int64)
+    assert e[4] == 0
+    assert np.array_equal(R._chunks(x, e), R._chunks_numpy(x, e))
+
+
 def test_exact_grouped_sums_match_fsum_per_group(rng):
     from gpmtree.parallel.reduce import exact_grouped_sums
 
