@@ -153,7 +153,7 @@ def main() -> None:
         "hydro": lambda o, ref: _k.gpm_hydro_ref_api(
             o, pos, vel, mass, rho, pres, cs, h, wc, off, idx, alpha, beta, eps, RCOND_MIN, nloc=nloc) if ref else
         _nomhd(_k.gpm_hydro_api(o, pos, vel, mass, rho, pres, cs, h, wc, nob, off, idx, alpha, beta, eps, RCOND_MIN,
-                                0.0, 0.0, 0, nloc=nloc)),
+                                0.0, 0.0, 0, 0.0, nloc=nloc)),
         "operators": lambda o, ref: (_k.gpm_operators_ref_api if ref else _k.gpm_operators_api)(
             o, pos, mass, h, wc, off, idx, RCOND_MIN, nbasis(3, o), nloc=nloc),
     }

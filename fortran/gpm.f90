@@ -433,16 +433,24 @@ contains
   !> force and heating at particle i are scaled by f_i = |div v|/(|div v| + |curl v| + 1e-4 c_i/h_i)
   !> from the fitted velocity gradient, so that shear (a vortex) is not damped; vswitch = 0 is the
   !> paper's viscosity.
+  !> Fit damping (cdamp > 0; beyond the paper): v and b relax toward their own fitted values,
+  !>   dv/dt += g_i (vhat_i - v_i),  db/dt += g_i (bhat_i - b_i),  g_i = cdamp vsig_i/h_i,
+  !> vsig_i = (c_i^2 + b_i^2/(4 pi rho_i))^(1/2), vhat_i - v_i = coef(1, .), the constant term of
+  !> the same fit (zero extra work), with the heating de/dt -= g_i (v.(vhat - v) + b.(bhat - b)/(4 pi rho))
+  !> that keeps each particle's total energy.  The fit reproduces polynomials of its order, so a
+  !> resolved field is damped at O((kh)^(2 order + 2)) while the particle noise the fit cannot
+  !> represent is damped at O(g): the modes through which the fitted (non-antisymmetric)
+  !> gradient grows on disordered particles.  cdamp = 0 is the paper's scheme.
   subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
-                       indices, alpha, beta, eps, rcond_min, nu, eta, vswitch, acc, drho, de, divv, db, divb, snn, &
-                       vrel, nneigh, nfall, nfail)
+                       indices, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, acc, drho, de, divv, db, divb, &
+                       snn, vrel, nneigh, nfall, nfail)
     integer, intent(in) :: ndim, ntot, nloc, order, nbf, vswitch
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
     real(dp), intent(in) :: wcut, b(nbf, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
-    real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta
+    real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta, cdamp
     real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
     real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
     integer(i4), intent(out) :: nneigh(nloc)
@@ -453,6 +461,7 @@ contains
     integer, allocatable :: jl(:)
     real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :)
     real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum, lor, s, fq, dv, cv
+    real(dp) :: g, b2
 
     if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro: nbf must be 0 or ndim"
     nf = ndim + 2 + nbf  ! fields: P, q, v_1..v_ndim, b_1..b_nbf
@@ -551,6 +560,21 @@ contains
         do d = 1, nbf
           db(d, i) = db(d, i) + eta*2.0_dp*sum(coef(nb1 + 1:nb1 + ndim, ib + d))/(hi*hi)
           de(i) = de(i) + eta*sum(coef(2:1 + ndim, ib + d)**2)/(4.0_dp*pi*rho(i)*hi*hi)
+        end do
+      end if
+      if (cdamp > 0.0_dp .and. uo > 0) then   ! coef(1, .) = fitted value - own value
+        b2 = 0.0_dp
+        do d = 1, nbf
+          b2 = b2 + b(d, i)**2
+        end do
+        g = cdamp*sqrt(cs(i)**2 + b2/(4.0_dp*pi*rho(i)))/hi
+        do d = 1, ndim
+          acc(d, i) = acc(d, i) + g*coef(1, 2 + d)
+          de(i) = de(i) - g*vel(d, i)*coef(1, 2 + d)
+        end do
+        do d = 1, nbf
+          db(d, i) = db(d, i) + g*coef(1, ib + d)
+          de(i) = de(i) - g*b(d, i)*coef(1, ib + d)/(4.0_dp*pi*rho(i))
         end do
       end if
       if (kmin > 0) then

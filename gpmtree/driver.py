@@ -82,7 +82,8 @@ class Simulation:
         self.outdir = Path(outdir) if outdir is not None else None
         self.problem = get_problem(scene["meta"]["problem"])
         sc, ph, sm, tm = scene["scheme"], scene["physics"], scene["smoothing"], scene["time"]
-        self.scheme = make_scheme(sc["name"], sc["order"], sc["form"], sc["weight"], sc["balance"])
+        self.scheme = make_scheme(sc["name"], sc["order"], sc["form"], sc["weight"], sc["balance"],
+                                  sc["fit_damping"])
         self.physics = select_physics(scene)  # one module per kind (MHD, gravity), "none" when off
         self.mhd = next(m for m in self.physics if m.kind == "mhd")
         ds = scene["dissipation"] if ph["dissipation"] == "explicit" else {"viscosity": 0.0, "resistivity": 0.0}

@@ -114,6 +114,9 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
                       choices=("gaussian", "gaussian_c0")),
         "balance": Key(bool, False, "conservative GPM only: pair vectors balanced by a graph-Laplacian "
                        "solve so that a uniform state exerts no force (gpmtree.balance)"),
+        "fit_damping": Key(float, 0.0, "GPM gradient form only: v and b relax toward their own fitted "
+                           "values at the rate fit_damping * v_sig/h, damping the particle noise the fit "
+                           "cannot represent (0: the paper's scheme; see the README)", lo=0.0),
     },
     "smoothing": {
         "mode": Key(str, "fixed", "fixed kernel support h, or h adapted to a neighbour count",
@@ -559,7 +562,7 @@ def _cross_checks(data: Mapping[str, Mapping[str, Any]], raw: Mapping[str, Any],
     _check_prefix(data["output"]["prefix"], ctx)
     _check_unavailable(data, ctx)
     _check_physics_sections(data, raw, ctx)
-    _check_viscosity_switch(data, ctx)
+    _check_scheme_options(data, ctx)
 
 
 def _acting_physics_keys(data: Mapping[str, Mapping[str, Any]]) -> dict[str, Mapping[str, Key]]:
@@ -609,11 +612,19 @@ def _check_scheme(scheme: Mapping[str, Any], given: Mapping[str, Any], ctx: _Con
                          f"(sph ignores it; leave it out or set it to 1)")
 
 
-def _check_viscosity_switch(data: Mapping[str, Mapping[str, Any]], ctx: _Context) -> None:
+def _check_scheme_options(data: Mapping[str, Mapping[str, Any]], ctx: _Context) -> None:
     sc = data["scheme"]
     if sc["balance"] and (sc["name"] != "gpm" or sc["form"] != "conservative"):
         raise SceneError(f"{ctx.where('scheme.balance', 'scheme.form', 'scheme.name')}: scheme.balance = true "
                          f"is only meaningful with scheme.name = 'gpm' and scheme.form = 'conservative'")
+    if sc["fit_damping"] > 0.0 and (sc["name"] != "gpm" or sc["form"] != "gradient"):
+        raise SceneError(f"{ctx.where('scheme.fit_damping', 'scheme.form', 'scheme.name')}: scheme.fit_damping = "
+                         f"{_show(sc['fit_damping'])} is only implemented for the GPM gradient form")
+    if sc["fit_damping"] * data["time"]["cfl"] > 1.0:
+        # the damping is explicit: its rate g = C v_sig/h times a step dt <= cfl h/v_sig stays <= 1
+        raise SceneError(f"{ctx.where('scheme.fit_damping', 'time.cfl')}: scheme.fit_damping * time.cfl = "
+                         f"{_show(sc['fit_damping'] * data['time']['cfl'])} must be <= 1 (the explicit "
+                         f"damping's stability)")
     if data["physics"]["viscosity_switch"] != "none" and (sc["name"] != "gpm" or sc["form"] != "gradient"):
         raise SceneError(f"{ctx.where('physics.viscosity_switch', 'scheme.name', 'scheme.form')}: "
                          f"physics.viscosity_switch = {_show(data['physics']['viscosity_switch'])} is only "

@@ -33,8 +33,8 @@ subroutine gpm_fit_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nf, f, nnz, 
 end subroutine gpm_fit_api
 
 subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
-                         indices, alpha, beta, eps, rcond_min, nu, eta, vswitch, acc, drho, de, divv, db, divb, &
-                         snn, vrel, nneigh, nfall, nfail)
+                         indices, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, acc, drho, de, divv, db, &
+                         divb, snn, vrel, nneigh, nfall, nfail)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro
   implicit none
@@ -44,13 +44,13 @@ subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs,
   real(dp), intent(in) :: wcut, b(nbf, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
-  real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta
+  real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta, cdamp
   real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
   real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
   integer(i4), intent(out) :: nneigh(nloc)
   integer, intent(out) :: nfall, nfail
   call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, indices, &
-                 alpha, beta, eps, rcond_min, nu, eta, vswitch, acc, drho, de, divv, db, divb, snn, vrel, nneigh, &
+                 alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, acc, drho, de, divv, db, divb, snn, vrel, nneigh, &
                  nfall, nfail)
 end subroutine gpm_hydro_api
 

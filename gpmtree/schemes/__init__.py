@@ -20,11 +20,12 @@ GPM_FORMS: dict[str, type[Scheme]] = {"gradient": GPM, "conservative": GPMConser
 
 
 def make_scheme(name: str, order: int = 1, form: str = "gradient", weight: str = "gaussian",
-                balance: bool = False) -> Scheme:
+                balance: bool = False, fit_damping: float = 0.0) -> Scheme:
     if name == "gpm":
-        if balance:
-            return GPM_FORMS[form](order=order, weight=weight, balance=True)
-        return GPM_FORMS[form](order=order, weight=weight)
+        options = {"balance": True} if balance else {}  # the conservative form's option
+        if fit_damping > 0.0:  # the gradient form's (the scene refuses it elsewhere)
+            options["fit_damping"] = fit_damping
+        return GPM_FORMS[form](order=order, weight=weight, **options)
     return SCHEMES[name](order=order)
 
 

@@ -30,6 +30,7 @@ from gpmtree.schemes.base import Physics, Scheme
 @dataclass
 class GPM(Scheme):
     weight: str = "gaussian"  # the fit weight, kernels.WEIGHTS
+    fit_damping: float = 0.0  # scheme.fit_damping (gradient form): relaxation toward the fitted values
     name: ClassVar[str] = "gpm"
     list_mode: ClassVar[str] = "gather"
     evolves_density: ClassVar[bool] = True
@@ -38,7 +39,7 @@ class GPM(Scheme):
         return kernels.gpm_hydro(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
                                  nl.offsets, nl.indices, phys.alpha, phys.beta, phys.epsilon,
                                  weight=self.weight, b=p.b if phys.mhd else None, nu=phys.nu, eta=phys.eta,
-                                 balsara=phys.viscosity_switch == "balsara")
+                                 balsara=phys.viscosity_switch == "balsara", fit_damping=self.fit_damping)
 
 
 @dataclass

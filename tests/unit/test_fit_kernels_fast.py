@@ -28,7 +28,7 @@ def hydro(order, pos, vel, mass, rho, pres, cs, h, wc, *rest):
     """The fast gradient-form kernel without a field (MHD's nbf = 0), its outputs in the old
     kernel's order (db, divb dropped)."""
     out = _k.gpm_hydro_api(order, pos, vel, mass, rho, pres, cs, h, wc, np.zeros((0, pos.shape[1]), order="F"),
-                           *rest, 0.0, 0.0, 0)   # no explicit viscosity, resistivity, switch
+                           *rest, 0.0, 0.0, 0, 0.0)   # no explicit viscosity, resistivity, switch, fit damping
     return out[:4] + out[6:]
 
 
