@@ -5,8 +5,9 @@
 * fig7: the polar plot of the measured slow / Alfven / fast phase speeds at 0, 15, ..., 90 degrees
   (runs/mhd/linear_wave.toml, 32 x 5 x 5 lattice, kdk at CFL 0.1, three box crossings of each wave
   or t = 1 for the zero-speed modes), with the eigenvector errors; --set-like variants:
-  fig7_64 (64 x 5 x 5, h halved), fig7_random (pseudo-random lattice), fig7_euler (the paper's
-  Euler at CFL 0.0125, at 45 degrees, one crossing);
+  fig7_64 (64 x 10 x 10, h halved), fig7_random (pseudo-random lattice, one crossing), fig7_euler (the paper's
+  Euler at CFL 0.0125, at 45 degrees, one crossing), fig7_random_damped (pseudo-random, all
+  angles, scheme.fit_damping = 2, one crossing), fig7_damped (the lattice with it, 45 degrees);
 * fig10: the vortex to t = 10 (runs/mhd/vortex.toml) for GPM and the reference SPMHD, with the
   paper's alpha = 0.05 and without viscosity;
 * stability: a uniform field at rest on pseudo-random particles (runs/mhd/uniform_field.toml),
@@ -152,7 +153,12 @@ FIGURES = {
     "fig7_64": lambda out, q: fig7(out, q, "fig7_64", ("particles.n=[64,10,10]", "smoothing.h=0.0254"),
                                    angles=(45.0,)),
     "fig7_random": lambda out, q: fig7(out, q, "fig7_random", ("particles.arrangement=pseudorandom",),
-                                       angles=(45.0,)),
+                                       angles=(45.0,), crossings=1.0),
+    # one crossing: the linear operator keeps growing modes of rate ~0.4 with the damping (README)
+    "fig7_random_damped": lambda out, q: fig7(out, q, "fig7_random_damped",
+                                              ("particles.arrangement=pseudorandom", "scheme.fit_damping=2"),
+                                              crossings=1.0),
+    "fig7_damped": lambda out, q: fig7(out, q, "fig7_damped", ("scheme.fit_damping=2",), angles=(45.0,)),
     "fig7_euler": lambda out, q: fig7(out, q, "fig7_euler", ("time.integrator=euler", "time.cfl=0.0125"),
                                       angles=(45.0,), crossings=1.0),
     "fig10": fig10,
