@@ -339,6 +339,16 @@ def test_scheme_form_and_weight_only_for_gpm(key, value, wrong):
     assert bad.startswith(f"runs/x.toml: scheme.{key} = '{wrong}'") and f"'{value}'" in bad
 
 
+def test_fit_damping_only_for_the_gradient_form_and_a_stable_step():
+    assert load_text(FULL, PATH, ["scheme.fit_damping=2"]).get("scheme.fit_damping") == 2.0
+    message = error_of(FULL, ["scheme.fit_damping=2", "scheme.form=conservative"])
+    assert message.endswith("scheme.fit_damping = 2.0 is only implemented for the GPM gradient form")
+    # explicit damping: g dt <= fit_damping * cfl must stay <= 1
+    message = error_of(FULL, ["scheme.fit_damping=20", "time.cfl=0.1"])
+    assert "scheme.fit_damping * time.cfl = 2.0 must be <= 1" in message
+    assert error_of(FULL, ["scheme.fit_damping=-1"]).startswith("--set scheme.fit_damping=-1")
+
+
 # --------------------------------------------------------------------------------------------
 # Overrides
 # --------------------------------------------------------------------------------------------
