@@ -7,4 +7,5 @@ source "$ROOT/scripts/bootstrap.sh"
 cd "$ROOT"
 export PYTHONSAFEPATH=1                    # test the installed package, not the source folder
 export OMP_NUM_THREADS=1
-exec pytest -p no:cacheprovider "$@" tests
+# two workers (pytest-xdist), each test file on one worker so that its module fixtures run once
+exec pytest -p no:cacheprovider -n 2 --dist loadfile "$@" tests
