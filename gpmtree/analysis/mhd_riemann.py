@@ -107,7 +107,9 @@ def hlld_flux(
     ul: np.ndarray | None = None,
     ur: np.ndarray | None = None,
 ) -> np.ndarray:
-    """HLLD flux (Miyoshi & Kusano 2005) between primitive states wl, wr (7, n) with constant B_x.
+    """HLLD flux (Miyoshi & Kusano 2005) between primitive states wl, wr (7, n) with normal field
+    B_x: a scalar (the 1-D solver's constant B_x) or an array of the faces' shape (the 2-D
+    solver's per-face field, gpmtree.analysis.mhd_grid2d); same arithmetic for both.
 
     ul, ur: the same states in conserved form, if the caller has them."""
     ul = prim_to_cons(wl, bx, gamma) if ul is None else ul
@@ -143,9 +145,9 @@ def hlld_flux(
     rl, vyl, vzl, byl, bzl, el = star(wl, ul, sl, dl)
     rr, vyr, vzr, byr, bzr, er = star(wr, ur, sr, dr)
     sql, sqr = np.sqrt(rl), np.sqrt(rr)
-    sgn = 1.0 if bx > 0.0 else (-1.0 if bx < 0.0 else 0.0)
-    sls = sm - abs(bx) / sql  # eq. 51
-    srs = sm + abs(bx) / sqr
+    sgn = np.sign(bx)
+    sls = sm - np.abs(bx) / sql  # eq. 51
+    srs = sm + np.abs(bx) / sqr
     inv = 1.0 / (sql + sqr)
     vyss = (sql * vyl + sqr * vyr + (byr - byl) * sgn) * inv  # eqs. 59-62
     vzss = (sql * vzl + sqr * vzr + (bzr - bzl) * sgn) * inv
