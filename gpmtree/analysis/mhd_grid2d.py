@@ -247,14 +247,16 @@ def totals(g: Grid2D) -> dict[str, float]:
 
 
 def divergence(g: Grid2D) -> dict[str, float]:
-    """Centred-difference |div B| h/|B| of the cell-centred field: max and mean over cells."""
+    """Centred-difference |div B| h/|B| of the cell-centred field: max and mean over cells, and
+    "divb_l1" = sum |div B| h / sum |B| (not dominated by the cells near field nulls)."""
     bx, by = g.u[BX], g.u[BY]
     div = (np.roll(bx, -1, 0) - np.roll(bx, 1, 0)) / (2.0 * g.dx) + (
         np.roll(by, -1, 1) - np.roll(by, 1, 1)
     ) / (2.0 * g.dy)
     bmag = np.sqrt(bx * bx + by * by + g.u[BZ] ** 2)
     r = np.abs(div) * min(g.dx, g.dy) / np.maximum(bmag, 1.0e-300)
-    return {"divb_max": float(np.max(r)), "divb_mean": float(np.mean(r))}
+    return {"divb_max": float(np.max(r)), "divb_mean": float(np.mean(r)),
+            "divb_l1": float(np.sum(np.abs(div)) * min(g.dx, g.dy) / np.sum(bmag))}
 
 
 def orszag_tang(n: int) -> Grid2D:

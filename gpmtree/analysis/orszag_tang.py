@@ -118,3 +118,9 @@ def symmetry_error(
     mean = np.where(cnt > 0, tot / np.maximum(cnt, 1.0), 0.0).reshape(bins, bins)
     rot = mean[::-1, ::-1]
     return float(np.sum(np.abs(mean - rot)) / (2.0 * np.sum(np.abs(mean))))
+
+
+# ----------------------------------------------------------------------------------------------
+# The grid reference (gpmtree.analysis.mhd_grid2d; benchmarks/orszag_tang_reference.py writes it)
+
+REFERENCE_FILE = "orszag_tang_reference.npz"
