@@ -28,6 +28,9 @@ measures the departure of a particle density map from it.
 
 from __future__ import annotations
 
+from functools import lru_cache
+from importlib import resources
+
 import numpy as np
 
 GAMMA = 5.0 / 3.0
@@ -124,3 +127,85 @@ def symmetry_error(
 # The grid reference (gpmtree.analysis.mhd_grid2d; benchmarks/orszag_tang_reference.py writes it)
 
 REFERENCE_FILE = "orszag_tang_reference.npz"
+REFERENCE_ENERGIES = ("kinetic", "magnetic", "thermal")
+
+
+@lru_cache(maxsize=1)
+def _stored_reference() -> dict[str, np.ndarray]:
+    ref = resources.files("gpmtree.analysis") / "data" / REFERENCE_FILE
+    with resources.as_file(ref) as path, np.load(path) as z:
+        out = {k: np.array(z[k]) for k in z.files}
+    for v in out.values():
+        v.setflags(write=False)
+    return out
+
+
+def load_reference() -> dict[str, np.ndarray]:
+    """The stored grid reference (read-only arrays, read once; see
+    benchmarks/orszag_tang_reference.py): "rho", "P" the n x n maps at t = 0.5 on cell centres
+    ((i + 1/2)/n, (j + 1/2)/n) of the unit box, index [i, j] = [x, y] (float32); "t" the 51
+    times 0, 0.01, ..., 0.5 and the energies per unit area "kinetic", "magnetic" (b^2/8pi),
+    "thermal", "energy" (their sum), "psi_energy" (GLM's, outside the sum), "divb_max",
+    "divb_mean", "divb_l1" at those times; "n", "cfl", "wall_seconds", "steps"; and for each
+    coarser run m the same histories as "<name>_<m>" and "L1_rho_<m>" (its density's L1 against
+    the stored map restricted to m x m, over <rho>)."""
+    return dict(_stored_reference())
+
+
+def reference_density(pos: np.ndarray, box: float = 1.0, ref: dict | None = None) -> np.ndarray:
+    """The reference density at t = 0.5 at positions (ndim, N) (x, y used; z ignored), bilinear
+    interpolation between cell centres, periodic, in a box of side `box` (the map scales with
+    it: the solution depends on x/box at t = 0.5 box)."""
+    ref = ref or load_reference()
+    rho = np.asarray(ref["rho"], dtype=float)
+    n = rho.shape[0]
+    x = np.mod(np.asarray(pos, dtype=float)[:2] / box, 1.0) * n - 0.5
+    i0 = np.floor(x).astype(int)
+    f = x - i0
+    i0 %= n
+    i1 = (i0 + 1) % n
+    fx, fy = f[0], f[1]
+    return ((1.0 - fx) * ((1.0 - fy) * rho[i0[0], i0[1]] + fy * rho[i0[0], i1[1]])
+            + fx * ((1.0 - fy) * rho[i1[0], i0[1]] + fy * rho[i1[0], i1[1]]))
+
+
+def compare_density(
+    pos: np.ndarray, rho: np.ndarray, vol: np.ndarray, box: float = 1.0, reduce=None,
+    ref: dict | None = None,
+) -> dict[str, float]:
+    """A t = 0.5 particle density against the reference interpolated to the particles:
+    "L1_particle" = mean |rho - rho_ref| / <rho> over particles, "L1_volume" = sum V |rho -
+    rho_ref| / sum V / <rho> (V = m/rho), "bias" = mean (rho - rho_ref) / <rho>, with <rho> =
+    RHO0 (the box mean, exactly conserved).  `reduce`: a global sum over ranks, None for serial."""
+    r = np.asarray(rho, dtype=float)
+    v = np.asarray(vol, dtype=float)
+    d = r - reference_density(pos, box, ref)
+    s = np.array([np.sum(np.abs(d)), float(d.size), np.sum(v * np.abs(d)), np.sum(v), np.sum(d)])
+    if reduce is not None:
+        s = np.asarray(reduce(s))
+    return {"L1_particle": float(s[0] / s[1] / RHO0), "L1_volume": float(s[2] / s[3] / RHO0),
+            "bias": float(s[4] / s[1] / RHO0)}
+
+
+def reference_energies(t: np.ndarray, measure: float = 1.0, ref: dict | None = None) -> dict[str, np.ndarray]:
+    """The reference's kinetic, magnetic and thermal energies at times t (0 <= t <= 0.5, linear
+    interpolation in the 0.01 table) over an area (2-D) or volume (slab) `measure`."""
+    ref = ref or load_reference()
+    t = np.asarray(t, dtype=float)
+    if np.any(t < -1.0e-12) or np.any(t > ref["t"][-1] * (1.0 + 1.0e-12)):
+        raise ValueError(f"reference energies cover 0 <= t <= {ref['t'][-1]}")
+    return {k: np.interp(t, ref["t"], ref[k]) * measure for k in REFERENCE_ENERGIES}
+
+
+def compare_energies(t: np.ndarray, energies: dict[str, np.ndarray], measure: float = 1.0,
+                     ref: dict | None = None) -> dict[str, float]:
+    """Energy histories (kinetic, magnetic, thermal: any given, at times t) against the
+    reference: for each, "<k>_max_rel" = max over t of |E - E_ref| / E_ref(t) and
+    "<k>_end_rel" = (E - E_ref)/E_ref at the last time."""
+    e_ref = reference_energies(t, measure, ref)
+    out: dict[str, float] = {}
+    for k, e in energies.items():
+        rel = (np.asarray(e, dtype=float) - e_ref[k]) / e_ref[k]
+        out[f"{k}_max_rel"] = float(np.max(np.abs(rel)))
+        out[f"{k}_end_rel"] = float(rel[-1])
+    return out
