@@ -150,3 +150,40 @@ def test_alfven_wave_second_order():
     assert orders[1] > 1.8, (e, orders)
     assert orders[0] > 1.6, (e, orders)
     assert e[2] < 2.0e-4, e  # 0.2 % of the amplitude on 64^2
+
+
+# ------------------------------------------------------------------ the stored OT reference
+
+
+def test_stored_orszag_tang_reference():
+    """The stored reference (benchmarks/orszag_tang_reference.py) starts from the exact t = 0
+    energies (cell-centre sampling of the initial trigonometric fields integrates them exactly),
+    keeps the total energy to round-off (~800 steps of flux differences: 1e-13 of E), keeps the
+    mean density RHO0 (float32 map: 1e-6), and the interpolation returns the map at the cell
+    centres (weights 0 or 1 up to round-off) and the comparison gives 0 there."""
+    from gpmtree.analysis import orszag_tang as ot
+
+    ref = ot.load_reference()
+    e0 = ot.initial_energies()
+    assert ref["t"][0] == 0.0 and ref["t"][-1] == pytest.approx(0.5, abs=1e-12)
+    for k in ot.REFERENCE_ENERGIES:
+        assert ref[k][0] == pytest.approx(e0[k], rel=1e-13), k
+    assert np.max(np.abs(ref["energy"] - e0["total"])) <= 1.0e-13 * e0["total"]
+    n = int(ref["n"])
+    rho = np.asarray(ref["rho"], dtype=float)
+    assert rho.shape == (n, n)
+    assert np.mean(rho) == pytest.approx(ot.RHO0, rel=1e-6)
+    x = (np.arange(n) + 0.5) / n
+    xx, yy = np.meshgrid(x, x, indexing="ij")
+    pos = np.array([xx.ravel(), yy.ravel()])
+    np.testing.assert_allclose(ot.reference_density(pos, ref=ref), rho.ravel(), rtol=1e-12)
+    # the box scales the map: the same points in a box of side 2
+    np.testing.assert_allclose(ot.reference_density(2.0 * pos, box=2.0, ref=ref), rho.ravel(), rtol=1e-12)
+    c = ot.compare_density(pos, rho.ravel(), np.full(n * n, 1.0 / n**2), ref=ref)
+    assert c["L1_particle"] < 1e-12 and c["L1_volume"] < 1e-12
+    # midway between centres: the mean of the two neighbours (bilinear), periodic wrap at x = 0
+    mid = np.array([[0.0], [x[3]]])
+    assert ot.reference_density(mid, ref=ref)[0] == pytest.approx(0.5 * (rho[0, 3] + rho[-1, 3]), rel=1e-12)
+    e = ot.reference_energies(ref["t"], ref=ref)
+    for k in ot.REFERENCE_ENERGIES:
+        np.testing.assert_array_equal(e[k], ref[k])
