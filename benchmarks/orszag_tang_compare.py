@@ -90,7 +90,7 @@ def main() -> int:
               f"{dv['grid_max_max_over_t']:.3g}")
     conv = {k: float(v) for k, v in ref.items() if k.startswith("L1_rho_")}
     out["reference_convergence"] = conv
-    for k, v in conv.items():
+    for k, v in list(conv.items()):
         m = int(k.rsplit("_", 1)[1])
         de = max(float(np.max(np.abs(ref[f"{q}_{m}"] - ref[q]) / ref[q])) for q in ("kinetic", "magnetic"))
         out["reference_convergence"][f"energy_max_rel_{m}"] = de
@@ -116,7 +116,7 @@ def plot(path: str, ref: dict, s, t: np.ndarray, e: dict[str, np.ndarray], measu
     a0.set_title(f"grid reference {int(ref['n'])}$^2$, t = 0.5", fontsize=9)
     fig.colorbar(im, ax=a0, label="density")
     side = float(np.asarray(s.box)[0])
-    sc = a1.scatter(s.pos[0] / side, s.pos[1] / side, c=s.rho, s=3, vmin=lo, vmax=hi, cmap="viridis",
+    sc = a1.scatter(s.pos[0] / side, s.pos[1] / side, c=s.rho, s=max(1.0, 3.0e4 / s.npart), vmin=lo, vmax=hi, cmap="viridis",
                     linewidths=0)
     a1.set_xlim(0, 1), a1.set_ylim(0, 1), a1.set_aspect("equal")
     a1.set_title(f"particles ({s.npart}), t = {s.time:g}", fontsize=9)

@@ -1,6 +1,6 @@
 """Write the Orszag-Tang grid reference gpmtree/analysis/data/orszag_tang_reference.npz.
 
-    python benchmarks/orszag_tang_reference.py [--cells 256 128] [--cfl 0.8] [--work DIR]
+    python benchmarks/orszag_tang_reference.py [--cells 256 128 64] [--cfl 0.8] [--work DIR]
 
 Runs the 2-D GLM-HLLD MUSCL-Hancock solver of gpmtree.analysis.mhd_grid2d on the Orszag-Tang
 vortex (gpmtree.analysis.orszag_tang: unit periodic box, gamma = 5/3, Gaussian units at the
@@ -71,7 +71,7 @@ def restrict(rho: np.ndarray, m: int) -> np.ndarray:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cells", type=int, nargs="+", default=[256, 128], help="cells per side; first stored")
+    ap.add_argument("--cells", type=int, nargs="+", default=[256, 128, 64], help="cells per side; first stored")
     ap.add_argument("--cfl", type=float, default=0.8)
     ap.add_argument("--work", default="/tmp/orszag_tang_reference")
     ap.add_argument("--out", default=str(OUT))

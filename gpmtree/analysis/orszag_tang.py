@@ -24,6 +24,16 @@ conservation of the total and the symmetry below).
 Exact symmetry kept for all t: the initial state is invariant under the rotation by pi about
 the box centre (x -> 1 - x: scalars even, vectors odd), and so is ideal MHD; `symmetry_error`
 measures the departure of a particle density map from it.
+
+Grid reference.  In place of published tables the project computes its own: the 2-D GLM-HLLD
+MUSCL-Hancock solver gpmtree.analysis.mhd_grid2d, run by benchmarks/orszag_tang_reference.py
+on 256^2 cells (and 128^2 for its convergence) to t = 0.5.  `load_reference` gives the 256^2
+density and pressure maps at t = 0.5 and the energy histories at t = 0, 0.01, ..., 0.5;
+`reference_density`, `compare_density`, `reference_energies` and `compare_energies` compare a
+particle run with it (benchmarks/orszag_tang_compare.py).  Its own convergence: the 128^2
+density differs from the 256^2 one (block-averaged) by L1/<rho> = 0.021 at t = 0.5, the
+kinetic and magnetic histories by at most 2.8 % of their values (the magnetic energy, set by
+the grid's dissipation at the current sheets, converges slowest: 0.0596 and 0.0613 at t = 0.5).
 """
 
 from __future__ import annotations
@@ -187,7 +197,9 @@ def compare_density(
             "bias": float(s[4] / s[1] / RHO0)}
 
 
-def reference_energies(t: np.ndarray, measure: float = 1.0, ref: dict | None = None) -> dict[str, np.ndarray]:
+def reference_energies(
+    t: np.ndarray, measure: float = 1.0, ref: dict | None = None
+) -> dict[str, np.ndarray]:
     """The reference's kinetic, magnetic and thermal energies at times t (0 <= t <= 0.5, linear
     interpolation in the 0.01 table) over an area (2-D) or volume (slab) `measure`."""
     ref = ref or load_reference()
