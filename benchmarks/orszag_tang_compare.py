@@ -1,6 +1,7 @@
 """Compare a particle Orszag-Tang run with the stored grid reference (not part of CI).
 
-    gpmtree run mhd/orszag_tang_2d.toml --set 'particles.n=[64,64]' --set smoothing.h=0.046875 --out RUN
+    gpmtree run mhd/orszag_tang_2d.toml --set 'particles.n=[64,64]' \
+        --set smoothing.h=0.046875 --out RUN
     python benchmarks/orszag_tang_compare.py RUN [--json OUT.json]
 
 Reads RUN's last snapshot (it must be at t = 0.5, the reference's time) and RUN/conservation.csv
@@ -40,7 +41,8 @@ def read_series(path: Path) -> dict[str, np.ndarray]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", help="the run's output folder")
     ap.add_argument("--json", help="write the figures here too")
     ap.add_argument("--plot", help="write a PNG: reference map, particle density, energy histories")
@@ -70,13 +72,16 @@ def main() -> int:
     t = ser["t"]
     keep = t <= float(ref["t"][-1]) * (1.0 + 1.0e-12)
     # per unit area (2-D) or volume (slab): the reference's energies are per unit area
-    e = {"kinetic": ser["kinetic"][keep], "magnetic": ser["magnetic"][keep], "thermal": ser["internal"][keep]}
+    e = {"kinetic": ser["kinetic"][keep], "magnetic": ser["magnetic"][keep],
+         "thermal": ser["internal"][keep]}
     out["energies"] = ot.compare_energies(t[keep], e, measure, ref)
     eref = ot.reference_energies(t[keep], measure, ref)
-    print(f"  energies ({int(np.count_nonzero(keep))} times of conservation.csv), particle vs grid:")
+    print(f"  energies ({int(np.count_nonzero(keep))} times of conservation.csv), "
+          "particles vs grid:")
     for k in ("kinetic", "magnetic", "thermal"):
-        print(f"    {k:9s} end {e[k][-1]:.5f} vs {eref[k][-1]:.5f} ({out['energies'][k + '_end_rel']:+.2%}),"
-              f" largest |rel. diff| over t {out['energies'][k + '_max_rel']:.2%}")
+        c = out["energies"]
+        print(f"    {k:9s} end {e[k][-1]:.5f} vs {eref[k][-1]:.5f} ({c[k + '_end_rel']:+.2%}),"
+              f" largest |rel. diff| over t {c[k + '_max_rel']:.2%}")
     out["energy_drift_rel"] = float((ser["energy"][keep][-1] - ser["energy"][0]) / ser["energy"][0])
     print(f"    particle total-energy drift {out['energy_drift_rel']:+.2e}")
     if "divb_mean" in ser:
@@ -85,14 +90,15 @@ def main() -> int:
                        "grid_mean_max_over_t": float(np.max(ref["divb_mean"])),
                        "grid_max_max_over_t": float(np.max(ref["divb_max"]))}
         dv = out["divb"]
-        print(f"  |div b| h/|b| (largest over t): particles mean {dv['particles_mean_max_over_t']:.3g} max "
-              f"{dv['particles_max_max_over_t']:.3g}; grid mean {dv['grid_mean_max_over_t']:.3g} max "
-              f"{dv['grid_max_max_over_t']:.3g}")
+        print(f"  |div b| h/|b| (largest over t): particles mean "
+              f"{dv['particles_mean_max_over_t']:.3g} max {dv['particles_max_max_over_t']:.3g}; "
+              f"grid mean {dv['grid_mean_max_over_t']:.3g} max {dv['grid_max_max_over_t']:.3g}")
     conv = {k: float(v) for k, v in ref.items() if k.startswith("L1_rho_")}
     out["reference_convergence"] = conv
     for k, v in list(conv.items()):
         m = int(k.rsplit("_", 1)[1])
-        de = max(float(np.max(np.abs(ref[f"{q}_{m}"] - ref[q]) / ref[q])) for q in ("kinetic", "magnetic"))
+        de = max(float(np.max(np.abs(ref[f"{q}_{m}"] - ref[q]) / ref[q]))
+                 for q in ("kinetic", "magnetic"))
         out["reference_convergence"][f"energy_max_rel_{m}"] = de
         print(f"  reference: {m}^2 vs {int(ref['n'])}^2 density L1/<rho> {v:.4f}; kinetic/magnetic "
               f"histories within {de:.2%}")
@@ -116,8 +122,8 @@ def plot(path: str, ref: dict, s, t: np.ndarray, e: dict[str, np.ndarray], measu
     a0.set_title(f"grid reference {int(ref['n'])}$^2$, t = 0.5", fontsize=9)
     fig.colorbar(im, ax=a0, label="density")
     side = float(np.asarray(s.box)[0])
-    sc = a1.scatter(s.pos[0] / side, s.pos[1] / side, c=s.rho, s=max(1.0, 3.0e4 / s.npart), vmin=lo, vmax=hi, cmap="viridis",
-                    linewidths=0)
+    sc = a1.scatter(s.pos[0] / side, s.pos[1] / side, c=s.rho, s=max(1.0, 3.0e4 / s.npart),
+                    vmin=lo, vmax=hi, cmap="viridis", linewidths=0)
     a1.set_xlim(0, 1), a1.set_ylim(0, 1), a1.set_aspect("equal")
     a1.set_title(f"particles ({s.npart}), t = {s.time:g}", fontsize=9)
     fig.colorbar(sc, ax=a1, label="density")

@@ -28,7 +28,8 @@ from gpmtree.analysis import orszag_tang as ot
 
 OUT = Path(__file__).resolve().parent.parent / "gpmtree" / "analysis" / "data" / ot.REFERENCE_FILE
 TIMES = np.round(np.linspace(0.0, 0.5, 51), 12)
-HIST = ("kinetic", "magnetic", "thermal", "energy", "psi_energy", "divb_max", "divb_mean", "divb_l1")
+HIST = ("kinetic", "magnetic", "thermal", "energy", "psi_energy",
+        "divb_max", "divb_mean", "divb_l1")
 
 
 def solve(n: int, cfl: float, work: Path) -> dict[str, np.ndarray]:
@@ -43,8 +44,9 @@ def solve(n: int, cfl: float, work: Path) -> dict[str, np.ndarray]:
 
     def record(gr: g2.Grid2D) -> None:
         rows.append({"t": gr.t, **g2.totals(gr), **g2.divergence(gr)})
-        print(f"  {n}^2 t = {gr.t:.3f} step {gr.steps}: kinetic {rows[-1]['kinetic']:.6f} "
-              f"magnetic {rows[-1]['magnetic']:.6f} divb_max {rows[-1]['divb_max']:.3g}", flush=True)
+        r = rows[-1]
+        print(f"  {n}^2 t = {gr.t:.3f} step {gr.steps}: kinetic {r['kinetic']:.6f} "
+              f"magnetic {r['magnetic']:.6f} divb_max {r['divb_max']:.3g}", flush=True)
 
     t0 = time.perf_counter()
     g2.run(g, 0.5, cfl, times=TIMES, record=record)
@@ -58,8 +60,9 @@ def solve(n: int, cfl: float, work: Path) -> dict[str, np.ndarray]:
         out[f"drift_{k}"] = np.float64(c1[k] - c0[k])
     work.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, **out)
-    print(f"{n}^2: {g.steps} steps, {wall:.0f} s wall; drifts " + ", ".join(
-        f"{k} {float(out['drift_' + k]):.2e}" for k in ("mass", "momentum_x", "momentum_y", "energy")))
+    drifts = ", ".join(f"{k} {float(out['drift_' + k]):.2e}"
+                       for k in ("mass", "momentum_x", "momentum_y", "energy"))
+    print(f"{n}^2: {g.steps} steps, {wall:.0f} s wall; drifts {drifts}")
     return out
 
 
@@ -70,8 +73,10 @@ def restrict(rho: np.ndarray, m: int) -> np.ndarray:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cells", type=int, nargs="+", default=[256, 128, 64], help="cells per side; first stored")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cells", type=int, nargs="+", default=[256, 128, 64],
+                    help="cells per side; the first is stored")
     ap.add_argument("--cfl", type=float, default=0.8)
     ap.add_argument("--work", default="/tmp/orszag_tang_reference")
     ap.add_argument("--out", default=str(OUT))
@@ -94,13 +99,15 @@ def main() -> None:
             data[f"{k}_{m}"] = r[k]
         de = {k: float(np.max(np.abs(r[k] - ref[k]))) for k in ("kinetic", "magnetic", "thermal")}
         print(f"{m}^2 vs {n}^2: L1(rho)/<rho> = {l1:.4f}; max |dE| over t: "
-              + ", ".join(f"{k} {v:.2e} ({v / ot.initial_energies()[k]:.2%} of E0)" for k, v in de.items()))
+              + ", ".join(f"{k} {v:.2e} ({v / ot.initial_energies()[k]:.2%} of E0)"
+                          for k, v in de.items()))
     np.savez_compressed(a.out, **data)
     print(f"wrote {a.out} ({Path(a.out).stat().st_size / 1024:.0f} KiB)")
     i = int(np.argmin(np.abs(ref["t"] - 0.5)))
     print(f"{n}^2 at t = 0.5: kinetic {ref['kinetic'][i]:.5f} magnetic {ref['magnetic'][i]:.5f} "
           f"thermal {ref['thermal'][i]:.5f}; divb max {ref['divb_max'].max():.3g}, mean "
-          f"{ref['divb_mean'].max():.3g} (largest over t); psi energy {ref['psi_energy'].max():.2e}")
+          f"{ref['divb_mean'].max():.3g} (largest over t); "
+          f"psi energy {ref['psi_energy'].max():.2e}")
 
 
 if __name__ == "__main__":

@@ -34,7 +34,8 @@ Divergence.  `divergence` measures the centred-difference div B of the cell-cent
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -134,7 +135,6 @@ class Grid2D:
     t: float = 0.0
     steps: int = 0
     alpha: float = GLM_ALPHA
-    history: list = field(default_factory=list)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -192,7 +192,13 @@ def step(g: Grid2D, dt: float, ch: float) -> None:
     g.steps += 1
 
 
-def run(g: Grid2D, t_end: float, cfl: float = 0.8, times=(), record=None) -> Grid2D:
+def run(
+    g: Grid2D,
+    t_end: float,
+    cfl: float = 0.8,
+    times: Sequence[float] = (),
+    record: Callable[[Grid2D], None] | None = None,
+) -> Grid2D:
     """Advance g to t_end with dt = cfl h/(2 c_h), landing on each of `times` exactly and
     calling record(g) there (and at the start if 0 is among them)."""
     stops = sorted({float(t) for t in times if g.t <= t <= t_end} | {float(t_end)})
@@ -210,7 +216,13 @@ def run(g: Grid2D, t_end: float, cfl: float = 0.8, times=(), record=None) -> Gri
 
 
 def from_primitive(
-    rho, vel, b_gauss, pres, gamma: float, lx: float = 1.0, ly: float = 1.0
+    rho: np.ndarray,
+    vel: np.ndarray,
+    b_gauss: np.ndarray,
+    pres: np.ndarray,
+    gamma: float,
+    lx: float = 1.0,
+    ly: float = 1.0,
 ) -> Grid2D:
     """A grid from cell-centre primitives: rho, P (nx, ny), vel (3, nx, ny), b (3, nx, ny)
     in Gaussian units; psi = 0."""

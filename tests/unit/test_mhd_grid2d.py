@@ -133,8 +133,8 @@ def _alfven_error(n: int, t_end: float) -> float:
     g2.run(g, t_end)
     f = g2.fields(g)
     _, vel1, b1, _ = _alfven(n, t_end)
-    err = [np.mean(np.abs(f[k] - ref)) for k, ref in (("vx", vel1[0]), ("vy", vel1[1]), ("vz", vel1[2]))]
-    err += [np.mean(np.abs(f[k] - ref)) / g2.SQRT_4PI for k, ref in (("bx", b1[0]), ("by", b1[1]), ("bz", b1[2]))]
+    err = [np.mean(np.abs(f[k] - vel1[i])) for i, k in enumerate(("vx", "vy", "vz"))]
+    err += [np.mean(np.abs(f[k] - b1[i])) / g2.SQRT_4PI for i, k in enumerate(("bx", "by", "bz"))]
     return float(np.mean(err))
 
 
@@ -178,12 +178,14 @@ def test_stored_orszag_tang_reference():
     pos = np.array([xx.ravel(), yy.ravel()])
     np.testing.assert_allclose(ot.reference_density(pos, ref=ref), rho.ravel(), rtol=1e-12)
     # the box scales the map: the same points in a box of side 2
-    np.testing.assert_allclose(ot.reference_density(2.0 * pos, box=2.0, ref=ref), rho.ravel(), rtol=1e-12)
+    np.testing.assert_allclose(ot.reference_density(2.0 * pos, box=2.0, ref=ref), rho.ravel(),
+                               rtol=1e-12)
     c = ot.compare_density(pos, rho.ravel(), np.full(n * n, 1.0 / n**2), ref=ref)
     assert c["L1_particle"] < 1e-12 and c["L1_volume"] < 1e-12
     # midway between centres: the mean of the two neighbours (bilinear), periodic wrap at x = 0
     mid = np.array([[0.0], [x[3]]])
-    assert ot.reference_density(mid, ref=ref)[0] == pytest.approx(0.5 * (rho[0, 3] + rho[-1, 3]), rel=1e-12)
+    expect = 0.5 * (rho[0, 3] + rho[-1, 3])
+    assert ot.reference_density(mid, ref=ref)[0] == pytest.approx(expect, rel=1e-12)
     e = ot.reference_energies(ref["t"], ref=ref)
     for k in ot.REFERENCE_ENERGIES:
         np.testing.assert_array_equal(e[k], ref[k])
