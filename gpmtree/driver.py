@@ -331,8 +331,12 @@ class Simulation:
         vmax = float(np.sqrt(np.max(np.sum(self.p.vel[:, :n] ** 2, axis=0), initial=0.0)))
         amax = float(np.sqrt(np.max(np.sum(self.p.acc**2, axis=0), initial=0.0)))
         margin = self.comm.allreduce_max(dt * (vmax + 0.5 * dt * amax))
-        if c.steps > 0 and (c.steps % tm["rebuild_every"] == 0 or not self._lists_valid(margin)):
+        rebuilt = c.steps > 0 and (c.steps % tm["rebuild_every"] == 0 or not self._lists_valid(margin))
+        if rebuilt:
             self.rebuild()
+        # ---- physics acting between steps (issue 12: divergence cleaning at rebuilds)
+        for m in self.physics:
+            m.start_step(self, rebuilt)
         t0 = _time.perf_counter()
         self._last_failures = 0
         with np.errstate(all="ignore"):  # non-finite values are the guards' business

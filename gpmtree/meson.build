@@ -1,6 +1,6 @@
 # Pure-Python part of the package (listed explicitly, as SciPy does).
 py.install_sources([
-    '__init__.py', '__main__.py', 'balance.py', 'bench.py', 'checks.py', 'cli.py', 'diagnostics.py', 'driver.py',
+    '__init__.py', '__main__.py', 'balance.py', 'bench.py', 'checks.py', 'cleaning.py', 'cli.py', 'diagnostics.py', 'driver.py',
     'errors.py', 'ghosts.py', 'keys.py', 'gravity.py', 'ics.py', 'integrate.py', 'kernels.py', 'log.py',
     'merge.py', 'neighbours.py', 'particles.py', 'runstate.py', 'scene.py', 'timestep.py', 'tree.py', 'units.py',
   ], subdir: 'gpmtree')
@@ -18,7 +18,7 @@ py.install_sources(['problems/__init__.py', 'problems/base.py', 'problems/soundw
     'problems/mhd_vortex.py', 'problems/brio_wu.py', 'problems/orszag_tang.py', 'problems/diffusion.py',
     'problems/collapse.py', 'problems/plummer.py', 'problems/evrard.py', 'problems/polytrope.py'],
   subdir: 'gpmtree/problems')
-py.install_sources(['physics/__init__.py', 'physics/base.py', 'physics/dissipation.py', 'physics/gravity.py', 'physics/mhd.py'],
+py.install_sources(['physics/__init__.py', 'physics/base.py', 'physics/cleaning.py', 'physics/dissipation.py', 'physics/gravity.py', 'physics/mhd.py'],
   subdir: 'gpmtree/physics')
 py.install_sources(['schemes/__init__.py', 'schemes/base.py', 'schemes/gpm.py', 'schemes/sph.py'],
   subdir: 'gpmtree/schemes')

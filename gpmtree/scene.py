@@ -134,6 +134,8 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
         "gravity": Key(str, "none", "gravity model", choices=("none", "external", "self")),
         "dissipation": Key(str, "none", "explicit viscosity and resistivity ([dissipation], sec. 3.2.2)",
                            choices=("none", "explicit")),
+        "cleaning": Key(str, "none", "divergence cleaning of b ([cleaning], sec. 3.3): none or the Poisson "
+                        "projection on the tree", choices=("none", "poisson")),
         "alpha": Key(float, 0.05, "artificial viscosity coefficient alpha", lo=0.0),
         "beta": Key(float, 0.1, "artificial viscosity coefficient beta", lo=0.0),
         "epsilon": Key(float, 0.1, "softening length (in units of h)", lo=0.0, lo_open=True),

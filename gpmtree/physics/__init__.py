@@ -1,8 +1,8 @@
 """Physics modules added to the hydrodynamics, registered by kind and name (see base.py).
 
 ``PHYSICS[kind][choice]`` is the implementation class; the scene's ``[physics]`` keys select
-one per kind (``physics.mhd = true`` -> "ideal", ``physics.gravity`` and ``physics.dissipation``
-by name), and each kind's section (``[mhd]``, ``[gravity]``, ``[dissipation]``) is the union of
+one per kind (``physics.mhd = true`` -> "ideal", ``physics.gravity``, ``physics.dissipation`` and
+``physics.cleaning`` by name), and each kind's section (``[mhd]``, ``[gravity]``, ``[dissipation]``) is the union of
 its implementations' keys.
 """
 
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from gpmtree.keys import Key
 from gpmtree.physics.base import PhysicsModule
+from gpmtree.physics.cleaning import NoCleaning, PoissonCleaning
 from gpmtree.physics.dissipation import ExplicitDissipation, NoDissipation
 from gpmtree.physics.gravity import ExternalGravity, NoGravity, SelfGravity
 from gpmtree.physics.mhd import IdealMHD, NoMHD
@@ -18,6 +19,7 @@ PHYSICS: dict[str, dict[str, type[PhysicsModule]]] = {
     "mhd": {"none": NoMHD, "ideal": IdealMHD},
     "gravity": {"none": NoGravity, "external": ExternalGravity, "self": SelfGravity},
     "dissipation": {"none": NoDissipation, "explicit": ExplicitDissipation},
+    "cleaning": {"none": NoCleaning, "poisson": PoissonCleaning},
 }
 
 

@@ -80,6 +80,10 @@ class PhysicsModule:
         """Add this physics' rates to the store's rate fields after the scheme's (additive
         physics such as gravity)."""
 
+    def start_step(self, sim: "Simulation", rebuilt: bool) -> None:
+        """Act on the state at the start of a step, after that step's tree rebuild if any
+        (``rebuilt``), before the integrator (divergence cleaning); collective."""
+
     def monitor(self, sim: "Simulation") -> dict[str, float]:
         """Figures of this physics at an output (collective; the same on every rank)."""
         return {}
