@@ -9,10 +9,10 @@
 !> Hernquist, Bouchet & Suto 1991 eqs. 2.9-2.10).  It solves lap G_p = -4 pi (delta - 1/V) and
 !> tends to 1/|r| at r -> 0.  Its gradient is the sum of the term-by-term gradients.
 !>
-!> Image subtraction (nsub >= 0): the routine returns K = G_p - sum_{|n|_inf <= nsub} 1/|r + n L|
-!> instead (the images |n_d| <= nsub given to the tree walk are removed; their real-space terms
-!> become -erf(a s)/s, finite at s = 0 with the limit -2 a/sqrt(pi) and zero gradient), which is
-!> smooth inside |r_d| <= (nsub + 1) L_d.  nsub = -1: the full G_p.
+!> Image subtraction (nsub(d) >= 0): the routine returns K = G_p - sum_{|n_d| <= nsub(d)} 1/|r + n L|
+!> instead (the images given to the tree walk are removed; their real-space terms become
+!> -erf(a s)/s, finite at s = 0 with the limit -2 a/sqrt(pi) and zero gradient), which is
+!> smooth inside |r_d| <= (nsub(d) + 1) L_d.  nsub = -1 (any component): the full G_p.
 !>
 !> Truncation: real-space images |n_d| <= nr(d), reciprocal modes |m_d| <= nk(d); the caller
 !> (gpmtree/cleaning.py ewald_parameters) chooses a, nr, nk for a stated accuracy.
@@ -29,9 +29,9 @@ contains
 
   !> G_p (or K, see the header) and its gradient at m separations r(3, m): phi(m), grad(3, m).
   !> box(3) the sides, a the splitting parameter, nr(3), nk(3) the truncation, nsub the
-  !> subtracted images (-1: none).  ierr = 2: bad arguments.
+  !> subtracted images per axis (-1: none).  ierr = 2: bad arguments.
   pure subroutine ewald_green(m, r, box, a, nr, nk, nsub, phi, grad, ierr)
-    integer(i4), intent(in) :: m, nr(3), nk(3), nsub
+    integer(i4), intent(in) :: m, nr(3), nk(3), nsub(3)
     real(dp), intent(in) :: r(3, m), box(3), a
     real(dp), intent(out) :: phi(m), grad(3, m)
     integer(i4), intent(out) :: ierr
@@ -42,7 +42,7 @@ contains
 
     ierr = 0
     if (m < 0 .or. .not. (a > 0.0_dp) .or. any(nr < 0) .or. any(nk < 0) .or. &
-        .not. all(box > 0.0_dp) .or. nsub > minval(nr)) then
+        .not. all(box > 0.0_dp) .or. any(nsub > nr)) then
       ierr = 2
       return
     end if
@@ -71,7 +71,7 @@ contains
           do ix = -nr(1), nr(1)
             s = r(:, i) + [ix*box(1), iy*box(2), iz*box(3)]
             s2 = s(1)**2 + s(2)**2 + s(3)**2
-            sub = max(abs(ix), abs(iy), abs(iz)) <= nsub
+            sub = abs(ix) <= nsub(1) .and. abs(iy) <= nsub(2) .and. abs(iz) <= nsub(3) .and. all(nsub >= 0)
             sa = a*sqrt(s2)
             if (sub) then                         ! -erf(a s)/s, regular at s = 0
               if (sa < 1.0e-6_dp) then

@@ -12,14 +12,15 @@ Method
       dipole carried: signed weights; geometric opening angle theta).
     * Periodic boxes (all axes periodic): the periodic Green's function G_p (Ewald, with the
       k = 0 mode removed; fortran/ewald.f90) is split as
-          G_p(r) = sum_{|n|_inf <= 1} g(|r + n L|) + K(r),
-      the 27 nearest images by the tree walk (the N charges and their 26 shifted copies, 27 N
-      sources; targets the N originals) and the remainder K, which is smooth for |r_d| <= 2 L_d
-      (its singularities are the images |n_d| >= 2), by a mesh: the charges are assigned to the
+          G_p(r) = sum_{|n_d| <= k_d} g(|r + n L|) + K(r),
+      the nearest images by the tree walk (k_d = 1, or more along a side thinner than the largest
+      softening support s: k_d = ceil(s / L_d); the N charges and their shifted copies, 27 N
+      sources for k = 1; targets the N originals) and the remainder K, which is smooth for
+      |r_d| <= (k_d + 1) L_d (its singularities are the images |n_d| > k_d), by a mesh: the charges are assigned to the
       nodes of a grid of the box (cloud-in-cell, M_d cells per side, ``mesh`` cells per smallest
       side), convolved with grad K sampled at the node offsets (zero-padded FFT: a non-periodic
       convolution, since K is not periodic) and interpolated back (cloud-in-cell).  K is
-      unsoftened: it needs every softening support below the smallest box side (checked).
+      unsoftened: its images are all beyond every softening support (by the choice of k).
       The net charge is removed first (q_j -= V_j sum q / sum V; exact in the continuum, where
       the integral of div b over a periodic box vanishes), as G_p assumes a neutral box.
       Accuracy against a direct Ewald sum: tests/unit/test_cleaning.py.
@@ -46,7 +47,7 @@ from gpmtree import gravity as grav
 from gpmtree.tree import _check, build_tree
 
 __all__ = ["EwaldParameters", "FarMesh", "PeriodicGreen", "ewald_green", "ewald_parameters",
-           "grad_phi", "grad_phi_direct_ewald", "image_shifts"]
+           "grad_phi", "grad_phi_direct_ewald", "image_depth", "image_shifts"]
 
 FOUR_PI = 4.0 * math.pi
 #: Ewald truncation: erfc(a r_c) and exp(-k_c^2 / 4 a^2) both below ~1e-12
@@ -60,7 +61,7 @@ class EwaldParameters:
     nk: np.ndarray   # (3,) int32 reciprocal modes per axis
 
 
-def ewald_parameters(box, nsub: int = -1) -> EwaldParameters:
+def ewald_parameters(box, nsub=-1) -> EwaldParameters:
     """Splitting a and truncations for box (3,) with terms below ~1e-12 relative, the a of a
     geometric ladder that costs the fewest terms (real images x reciprocal modes)."""
     box = np.asarray(box, dtype=np.float64)
@@ -68,7 +69,7 @@ def ewald_parameters(box, nsub: int = -1) -> EwaldParameters:
     lmin, lmax = float(box.min()), float(box.max())
     for a in np.geomspace(0.5 / lmax, 40.0 / lmin, 60):
         rc, kc = _EWALD_X / a, 2.0 * _EWALD_X * a
-        nr = np.maximum(np.ceil(rc / box).astype(np.int32) + 1, max(nsub, 0) + 1)
+        nr = np.maximum(np.ceil(rc / box).astype(np.int32) + 1, np.maximum(np.asarray(nsub), 0) + 1)
         nk = np.ceil(kc * box / (2.0 * math.pi)).astype(np.int32)
         cost = float(np.prod(2 * nr + 1) + np.prod(2 * nk + 1) / 2)
         if best is None or cost < best[0]:
@@ -76,17 +77,19 @@ def ewald_parameters(box, nsub: int = -1) -> EwaldParameters:
     return best[1]
 
 
-def ewald_green(r: np.ndarray, box, nsub: int = -1, par: EwaldParameters | None = None
+def ewald_green(r: np.ndarray, box, nsub=-1, par: EwaldParameters | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
     """G_p(r) of the periodic box (nsub = -1; lap G_p = -4 pi (delta - 1/V), G_p ~ 1/r at 0),
-    or K = G_p - sum_{|n|_inf <= nsub} 1/|r + n L|, and the gradient, at separations r (3, m)."""
+    or K = G_p - sum_{|n_d| <= nsub_d} 1/|r + n L| (nsub (3,) ints), and the gradient, at
+    separations r (3, m)."""
     r = np.asfortranarray(r, dtype=np.float64)
     m = r.shape[1]
     box = np.ascontiguousarray(box, dtype=np.float64)
+    nsub = np.broadcast_to(np.asarray(nsub, dtype=np.int32), (3,)).copy()
     par = par or ewald_parameters(box, nsub)
     phi = np.empty(m)
     gr = np.empty((3, m), order="F")
-    ierr = _kernels.ewald_green_api(m=m, r=r, box=box, a=par.a, nr=par.nr, nk=par.nk, nsub=int(nsub),
+    ierr = _kernels.ewald_green_api(m=m, r=r, box=box, a=par.a, nr=par.nr, nk=par.nk, nsub=nsub,
                                     phi=phi, grad=gr)
     if ierr != 0:
         raise RuntimeError(f"ewald_green_api failed, ierr={ierr}")
@@ -102,27 +105,36 @@ def grad_phi_direct_ewald(pos: np.ndarray, q: np.ndarray, box, targets: np.ndarr
     return np.einsum("dtj,j->dt", g.reshape(3, nt, n), q) / FOUR_PI
 
 
-def image_shifts(box) -> np.ndarray:
-    """The 27 shifts n L, |n|_inf <= 1, (3, 27), the zero shift first."""
-    ns = [(0, 0, 0)] + [(i, j, k) for k in (-1, 0, 1) for j in (-1, 0, 1) for i in (-1, 0, 1)
-                        if (i, j, k) != (0, 0, 0)]
+def image_depth(box, support: float) -> np.ndarray:
+    """k_d = max(1, ceil(support / L_d)): the tree's images per axis (module docstring)."""
+    box = np.asarray(box, dtype=np.float64)
+    return np.maximum(1, np.ceil(support / box * (1.0 + 1e-12))).astype(np.int32)
+
+
+def image_shifts(box, depth=(1, 1, 1)) -> np.ndarray:
+    """The shifts n L, |n_d| <= depth_d, (3, prod(2 depth + 1)), the zero shift first."""
+    kx, ky, kz = (int(k) for k in depth)
+    ns = [(0, 0, 0)] + [(i, j, k) for k in range(-kz, kz + 1) for j in range(-ky, ky + 1)
+                        for i in range(-kx, kx + 1) if (i, j, k) != (0, 0, 0)]
     return (np.asarray(ns, dtype=np.float64) * np.asarray(box, dtype=np.float64)).T.copy()
 
 
 @dataclass
 class FarMesh:
-    """The smooth remainder K = G_p - (27 nearest images) on a mesh: grad K sampled at the node
+    """The smooth remainder K = G_p - (the tree's images) on a mesh: grad K sampled at the node
     offsets of an (M+1)^3 node grid over the box, Fourier-transformed once (zero padding to
     2M + 2 per axis, so the circular convolution is the non-periodic one)."""
 
     box: np.ndarray
+    depth: np.ndarray          # (3,) k_d: the images the tree sums
     cells: np.ndarray          # (3,) M_d
     spacing: np.ndarray        # (3,) L_d / M_d
     kernel_hat: list = field(default_factory=list)  # rfftn of the 3 components of grad K / 4 pi
 
     @classmethod
-    def build(cls, box, cells_per_min_side: int) -> "FarMesh":
+    def build(cls, box, cells_per_min_side: int, depth=(1, 1, 1)) -> "FarMesh":
         box = np.asarray(box, dtype=np.float64)
+        depth = np.asarray(depth, dtype=np.int32)
         cells = np.maximum(2, np.rint(cells_per_min_side * box / box.min())).astype(int)
         dx = box / cells
         pad = 2 * cells + 2
@@ -130,7 +142,7 @@ class FarMesh:
         axes = [np.arange(c + 1) * s for c, s in zip(cells, dx)]
         gx, gy, gz = np.meshgrid(*axes, indexing="ij")
         sep = np.vstack([gx.ravel(), gy.ravel(), gz.ravel()])
-        _, g = ewald_green(sep, box, nsub=1)
+        _, g = ewald_green(sep, box, nsub=depth)
         g = g.reshape(3, *[c + 1 for c in cells]) / FOUR_PI
         hats = []
         for d in range(3):
@@ -146,7 +158,7 @@ class FarMesh:
                         iz = (sz * np.arange(cells[2] + 1)) % pad[2]
                         full[np.ix_(ix, iy, iz)] = sign * oct_
             hats.append(np.fft.rfftn(full))
-        return cls(box, cells, dx, hats)
+        return cls(box, depth, cells, dx, hats)
 
     def _cic(self, x: np.ndarray):
         """Node indices (3, n) of the lower corner and fractions (3, n) for positions x (3, n)
@@ -169,7 +181,7 @@ class FarMesh:
         out = np.zeros((3, tgt.shape[1]))
         i, f = self._cic(tgt)
         for d in range(3):
-            field_ = np.fft.irfftn(rho_hat * self.kernel_hat[d], s=tuple(pad))
+            field_ = np.fft.irfftn(rho_hat * self.kernel_hat[d], s=tuple(pad), axes=(0, 1, 2))
             for c in range(8):
                 o = [(c >> e) & 1 for e in range(3)]
                 w = np.prod([f[e] if o[e] else 1.0 - f[e] for e in range(3)], axis=0)
@@ -208,19 +220,19 @@ def grad_phi(src: np.ndarray, q: np.ndarray, eps: np.ndarray, tgt: np.ndarray, e
     else:
         box = np.asarray(box, dtype=np.float64)
         origin = np.asarray(origin, dtype=np.float64)
+        depth = image_depth(box, grav.SPLINE_H_PER_EPS * max(float(np.max(eps, initial=0.0)),
+                                                             float(np.max(eps_t, initial=0.0))))
         if cache.mesh is None or not np.array_equal(cache.mesh.box, box) or \
-                cache.mesh.cells.min() != mesh:
-            cache.mesh = FarMesh.build(box, mesh)
-        if 2.8 * max(float(np.max(eps, initial=0.0)), float(np.max(eps_t, initial=0.0))) > box.min():
-            raise ValueError("periodic cleaning: a softening support exceeds the smallest box side")
+                cache.mesh.cells.min() != mesh or not np.array_equal(cache.mesh.depth, depth):
+            cache.mesh = FarMesh.build(box, mesh, depth)
         src = np.mod(src - origin[:, None], box[:, None])     # inside [0, L) (the mesh's frame)
         tgt = np.mod(tgt - origin[:, None], box[:, None])
         src = np.where(src >= box[:, None], 0.0, src)         # mod can round up to L
         tgt = np.where(tgt >= box[:, None], 0.0, tgt)
-        sh = image_shifts(box)
+        sh = image_shifts(box, depth)
         s = np.asfortranarray((src[:, None, :] + sh[:, :, None]).reshape(3, -1))
-        w = np.tile(q, 27)
-        e = np.tile(eps, 27)
+        w = np.tile(q, sh.shape[1])
+        e = np.tile(eps, sh.shape[1])
         tgt = np.asfortranarray(tgt)
     cache.tree = build_tree(np.asfortranarray(s), np.zeros(s.shape[1]), reuse=cache.tree)
     cache.mp = grav.multipoles(cache.tree, np.ascontiguousarray(w), np.ascontiguousarray(e), reuse=cache.mp)
