@@ -179,3 +179,39 @@ def test_multipole_accuracy_with_signed_charges(periodic, theta, bounds, rng):
     # measured figures, and the error must grow with theta
     assert out[theta][0] < bounds[0] and out[theta][1] < bounds[1], out
     assert out[0.3][0] < out[0.5][0] < out[0.7][0], out
+
+
+# --------------------------------------------------------------------------- scene keys
+
+OT3 = RUNS / "mhd" / "orszag_tang_3d.toml"
+
+
+@pytest.mark.parametrize(("scene", "items", "msg"), [
+    (OT3, ("cleaning.theta=0.3",), r"cleaning\.theta has no effect with physics\.cleaning"),
+    (OT3, ("physics.cleaning=poisson", "physics.mhd=false"), r"needs physics\.mhd = true"),
+    (RUNS / "mhd" / "orszag_tang_2d.toml", ("physics.cleaning=poisson",), r"needs domain\.dim = 3"),
+    (OT3, ("physics.cleaning=poisson", "domain.periodic=[true,true,false]"), "mixed"),
+    (OT3, ("physics.cleaning=poisson", "cleaning.passes=0"), r"cleaning\.passes"),
+    (OT3, ("physics.cleaning=projection",), r"physics\.cleaning"),
+])
+def test_bad_cleaning_input(scene, items, msg):
+    from gpmtree.problems import problem_schema
+    from gpmtree.scene import SceneError, load_scene
+
+    with pytest.raises(SceneError, match=msg):
+        load_scene(scene, items, problem_schema=problem_schema)
+
+
+def test_bad_cleaning_input_on_the_command_line(tmp_path):
+    """One line naming the key, exit status 2, nothing written."""
+    import subprocess
+    import sys
+
+    from conftest import CLI_ENV
+
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "gpmtree", "run", str(RUNS / "mhd" / "orszag_tang_2d.toml"),
+                        "--out", str(out), "--set", "physics.cleaning=poisson"], capture_output=True, text=True,
+                       env=CLI_ENV, cwd=tmp_path)
+    assert r.returncode == 2 and "physics.cleaning" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not out.exists()
