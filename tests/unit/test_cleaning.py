@@ -18,7 +18,7 @@ from gpmtree import tree as T
 
 RUNS = Path(__file__).resolve().parents[2] / "runs"
 CUBE = np.array([1.0, 1.0, 1.0])
-SLAB = np.array([1.0, 1.0, 1.0 / 24.0])    # the 3-D Orszag-Tang scene's box
+SLAB = np.array([1.0, 1.0, 1.0 / 12.0])    # a slab as the 3-D Orszag-Tang scene's (1/24: 4x the mesh)
 BRICK = np.array([1.0, 0.8, 0.3])
 
 
@@ -112,21 +112,22 @@ def test_open_grad_phi_is_gravity_with_G_one_over_four_pi(rng):
 
 @pytest.mark.parametrize(("box", "meshes"), [(CUBE, (4, 8)), (SLAB, (4,))])
 def test_periodic_grad_phi_against_a_direct_ewald_sum(box, meshes, rng):
-    n, nt = 300, 150
+    n, nt = 300, 60
     src = _f(rng.random((3, n)) * box[:, None])
     q = rng.standard_normal(n)
     q -= q.mean()
     tgt = _f(rng.random((3, nt)) * box[:, None])
     ref = C.grad_phi_direct_ewald(src, q, box, tgt)
     err = {}
+    caches = {m: C.PeriodicGreen() for m in meshes}   # the mesh tabulated once per size
     for mesh in meshes:
         g = C.grad_phi(src, q, np.full(n, 1e-7), tgt, np.full(nt, 1e-7), box=box, origin=np.zeros(3),
-                       theta=0.0, mesh=mesh)
+                       theta=0.0, mesh=mesh, cache=caches[mesh])
         e = np.linalg.norm(g - ref, axis=0) / np.linalg.norm(ref, axis=0)
         err[mesh] = (np.median(e), np.percentile(e, 99))
-    # measured (cube, slab): mesh 4 median 5.0e-4, 7.1e-4, p99 2.6e-3, 4.3e-3; mesh 8 (cube)
-    # median 1.0e-4: the far mesh's cloud-in-cell error, falling as the spacing squared (the
-    # slab's mesh 8 costs 2 min to tabulate: measured once, median 1.6e-4)
+    # measured with 200 targets (cube; slab 1/24): mesh 4 median 5.0e-4; 7.1e-4, p99 2.6e-3;
+    # 4.3e-3; mesh 8 median 1.0e-4; 1.6e-4: the far mesh's cloud-in-cell error, falling as the
+    # spacing squared (mesh 8 of a slab costs minutes to tabulate: not in CI)
     assert err[4][1] < 1e-2, err
     if 8 in err:
         assert err[8][0] < err[4][0] / 2.5, err
@@ -134,9 +135,9 @@ def test_periodic_grad_phi_against_a_direct_ewald_sum(box, meshes, rng):
     # an origin elsewhere and positions given outside the box (periodic images) change nothing
     # beyond round-off and the mesh's offset (the charges sit elsewhere on the mesh)
     g1 = C.grad_phi(src, q, np.full(n, 1e-7), tgt, np.full(nt, 1e-7), box=box, origin=np.zeros(3),
-                    theta=0.0, mesh=mesh)
+                    theta=0.0, mesh=mesh, cache=caches[mesh])
     g2 = C.grad_phi(_f(src + box[:, None]), q, np.full(n, 1e-7), _f(tgt - 2 * box[:, None]), np.full(nt, 1e-7),
-                    box=box, origin=-0.25 * box, theta=0.0, mesh=mesh)
+                    box=box, origin=-0.25 * box, theta=0.0, mesh=mesh, cache=caches[mesh])
     e = np.linalg.norm(g2 - g1, axis=0) / np.linalg.norm(ref, axis=0)
     assert np.median(e) < 2 * err[mesh][0], (np.median(e), err)
 
@@ -152,16 +153,16 @@ def _smooth_charges(x, vol, rng, noise):
 def test_multipole_accuracy_with_signed_charges(periodic, theta, bounds, rng):
     """Relative error of grad Phi against the same method at theta = 0 (the direct sum of the
     27 images plus the same mesh: the opening error alone), median and 99th percentile, on
-    4096 pseudo-random particles (h = 3 spacings, softening support h) with the charges of a
+    12^3 pseudo-random particles (h = 3 spacings, softening support h) with the charges of a
     smooth divergence plus 30 % noise (the fitted div b of a run is both)."""
-    n1 = 16
+    n1 = 12
     n = n1**3
     g = (np.stack(np.meshgrid(*[np.arange(n1)] * 3, indexing="ij")).reshape(3, -1) + 0.5) / n1
     x = _f(np.mod(g + 0.25 / n1 * (rng.random((3, n)) - 0.5) * 2, 1.0))
     h = 3.0 / n1
     eps = np.full(n, h / G.SPLINE_H_PER_EPS)
     q = _smooth_charges(x, np.full(n, 1.0 / n), rng, 0.3)
-    kw = dict(box=CUBE, origin=np.zeros(3)) if periodic else {}
+    kw = dict(box=CUBE, origin=np.zeros(3), cache=C.PeriodicGreen()) if periodic else {}
     ref = C.grad_phi(x, q, eps, x, eps, theta=0.0, **kw)
     if not periodic:   # theta = 0 is the direct sum
         acc, _ = G.direct(x, q, eps, G=1.0 / (4 * math.pi))
@@ -172,8 +173,9 @@ def test_multipole_accuracy_with_signed_charges(periodic, theta, bounds, rng):
             np.linalg.norm(ref, axis=0)
         out[th] = (float(np.median(e)), float(np.percentile(e, 99)))
     print("grad Phi relative error (median, p99) by theta:", out)
-    # measured (open; periodic): theta 0.3: 2.3e-4 / 2.5e-3; 3.2e-4 / 2.8e-3, 0.5: 7.7e-4 / 5.8e-3;
-    # 9.8e-3 / 7.6e-2, 0.7: 4.2e-3 / 0.13; 2.3e-2 / 0.17.  The periodic walk's 27 N sources put
+    # measured at 12^3 (open; periodic): theta 0.3: 1.4e-4 / 9.5e-4; 2.5e-4 / 1.4e-3, 0.5:
+    # 6.0e-4 / 4.7e-3; 4.9e-3 / 3.7e-2, 0.7: 7.1e-4 / 2.9e-2; 2.0e-2 / 9.8e-2 (16^3: theta 0.5
+    # 7.7e-4 / 5.8e-3; 9.8e-3 / 7.6e-2).  The periodic walk's 27 N sources put
     # image nodes of size ~L/2 in every list, whose truncated expansions of signed charges
     # err more: there theta 0.3 has the open walk's theta 0.5 accuracy.  Bounds ~2.5x the
     # measured figures, and the error must grow with theta

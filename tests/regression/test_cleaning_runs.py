@@ -122,3 +122,20 @@ def test_divergence_free_part_changes_by_less_than_the_tree_error(sim):
     # that is the floor the cleaning cannot remove
     assert change < tree_err, (change, tree_err)
     assert d1 <= d0 * 1.01, (d0, d1)
+
+
+@pytest.mark.parametrize(("mode", "angle"), [("fast", 45.0), ("alfven", 30.0)])
+def test_linear_waves_keep_their_results_with_cleaning_on(mode, angle):
+    """tests/regression/test_mhd.py's wave test with the cleaning on, the same tolerances (the
+    issue's 2 % speed, 5 % ratios; the viscosity's damping; the lattice's round-off divergence,
+    whose charges the projection must not amplify)."""
+    from conftest import run_scene
+
+    _, m = run_scene("mhd/linear_wave.toml", f"problem.mode={mode}", f"problem.angle={angle}", "time.t_end=0.25",
+                     "output.times=[]", "output.plots=false", "physics.cleaning=poisson")
+    e = m["errors"]
+    assert m["monitors"]["final"]["cleanings"] >= 1
+    assert abs(e["u_rel"]) < 0.02, e
+    assert e["ratio_err_max"] < 0.05, e
+    assert -0.01 < e["amplitude_rel"] < 1e-3, e
+    assert m["monitors"]["max_over_run"]["divb_max"] < 1e-10
