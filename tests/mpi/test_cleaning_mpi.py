@@ -54,7 +54,8 @@ def test_two_ranks_give_the_bits_of_one(runs):
     (m1, d1), (m2, d2) = runs["clean"], runs["clean2"]
     assert m2["ranks"] == 2 and m1["steps"] == m2["steps"]
     name = "snap_001.hdf5"
-    a, b = final_fields(d1, name, ("pos", "vel", "bfield", "rho", "u")), final_fields(d2, name, ("pos", "vel", "bfield", "rho", "u"))
+    names = ("pos", "vel", "bfield", "rho", "u")
+    a, b = final_fields(d1, name, names), final_fields(d2, name, names)
     for k in a:
         assert np.array_equal(a[k], b[k]), k
     assert m1["monitors"]["final"] == m2["monitors"]["final"]
