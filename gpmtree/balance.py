@@ -52,19 +52,18 @@ def cg(res: np.ndarray, lam: np.ndarray, direction: np.ndarray, apply, dots, tol
     preconditioned by the diagonal ``diag`` (nloc,) of L when given (Jacobi; entries <= 0 taken
     as 1).  ``direction`` is the storage of the search direction (its local part);
     ``apply(name)`` returns L x for x = "lam" or "direction" (refreshing ghosts as needed);
-    ``dots(pairs)`` the global dot products of a list of (a, b) pairs (one reduction).  Stops at |res - L lam| <= tol |res| (2-norms)."""
+    ``dots(pairs)`` the global dot products of a list of (a, b) pairs (one reduction).  Stops
+    at |res - L lam| <= tol |res| (2-norms).  Without ``diag`` the preconditioner is the identity
+    (z = r exactly: plain CG, the same bits)."""
     stats = BalanceStats()
     rnorm = np.sqrt(dots([(res, res)])[0])
     if rnorm == 0.0:
         lam[...] = 0.0
         return stats
-    inv = None if diag is None else np.where(diag > 0.0, 1.0 / np.where(diag > 0.0, diag, 1.0), 1.0)
+    inv = 1.0 if diag is None else np.where(diag > 0.0, 1.0 / np.where(diag > 0.0, diag, 1.0), 1.0)
     r = res - apply("lam")
-    z = r if inv is None else r * inv
-    if inv is None:
-        rz = rr = dots([(r, r)])[0]
-    else:
-        rz, rr = dots([(r, z), (r, r)])
+    z = r * inv
+    rz, rr = dots([(r, z), (r, r)])
     direction[...] = z
     it = 0
     while np.sqrt(rr) > tol * rnorm and it < maxiter:
@@ -75,11 +74,8 @@ def cg(res: np.ndarray, lam: np.ndarray, direction: np.ndarray, apply, dots, tol
         alpha = rz / pap
         lam += alpha * direction
         r -= alpha * ap
-        if inv is None:
-            rz_new = rr = dots([(r, r)])[0]
-        else:
-            z = r * inv
-            rz_new, rr = dots([(r, z), (r, r)])
+        z = r * inv
+        rz_new, rr = dots([(r, z), (r, r)])
         direction[...] = z + (rz_new / rz) * direction
         rz = rz_new
         it += 1

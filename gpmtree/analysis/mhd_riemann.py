@@ -25,11 +25,11 @@ b_x = 0.75 sqrt(4 pi) = 2.6587, b_y = +-sqrt(4 pi) = +-3.5449.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-from importlib import resources
 from itertools import pairwise
 
 import numpy as np
+
+from gpmtree.analysis.stored import stored_arrays
 
 SQRT_4PI = float(np.sqrt(4.0 * np.pi))
 # Brio & Wu (1988) in HL units: (rho, v_x, v_y, v_z, P, B_y, B_z), B_x, gamma, x0, t.
@@ -315,20 +315,10 @@ def brio_wu_grid(
 STORED = ("rho", "P", "vx", "vy", "by")
 
 
-@lru_cache(maxsize=1)
-def _stored() -> dict[str, np.ndarray]:
-    ref = resources.files("gpmtree.analysis") / "data" / DATA_FILE
-    with resources.as_file(ref) as path, np.load(path) as z:
-        out = {k: np.array(z[k]) for k in z.files}
-    for v in out.values():
-        v.setflags(write=False)
-    return out
-
-
 def load_reference() -> dict[str, np.ndarray]:
     """The stored Brio-Wu profiles (read-only arrays, read once): "xi" = (x - 0.5)/0.1 of the
     grid run, rho, P, v_x, v_y, b_y (Gaussian), and "n" (the grid's cells per unit length)."""
-    return dict(_stored())
+    return dict(stored_arrays(DATA_FILE))
 
 
 def brio_wu_initial(x: np.ndarray, x0: float = BRIO_WU_X0) -> dict[str, np.ndarray]:

@@ -38,10 +38,10 @@ the grid's dissipation at the current sheets, converges slowest: 0.0596 and 0.06
 
 from __future__ import annotations
 
-from functools import lru_cache
-from importlib import resources
 
 import numpy as np
+
+from gpmtree.analysis.stored import stored_arrays
 
 GAMMA = 5.0 / 3.0
 RHO0 = 25.0 / (36.0 * np.pi)
@@ -140,16 +140,6 @@ REFERENCE_FILE = "orszag_tang_reference.npz"
 REFERENCE_ENERGIES = ("kinetic", "magnetic", "thermal")
 
 
-@lru_cache(maxsize=1)
-def _stored_reference() -> dict[str, np.ndarray]:
-    ref = resources.files("gpmtree.analysis") / "data" / REFERENCE_FILE
-    with resources.as_file(ref) as path, np.load(path) as z:
-        out = {k: np.array(z[k]) for k in z.files}
-    for v in out.values():
-        v.setflags(write=False)
-    return out
-
-
 def load_reference() -> dict[str, np.ndarray]:
     """The stored grid reference (read-only arrays, read once; see
     benchmarks/orszag_tang_reference.py): "rho", "P" the n x n maps at t = 0.5 on cell centres
@@ -159,7 +149,7 @@ def load_reference() -> dict[str, np.ndarray]:
     "divb_mean", "divb_l1" at those times; "n", "cfl", "wall_seconds", "steps"; and for each
     coarser run m the same histories as "<name>_<m>" and "L1_rho_<m>" (its density's L1 against
     the stored map restricted to m x m, over <rho>)."""
-    return dict(_stored_reference())
+    return dict(stored_arrays(REFERENCE_FILE))
 
 
 def reference_density(pos: np.ndarray, box: float = 1.0, ref: dict | None = None) -> np.ndarray:

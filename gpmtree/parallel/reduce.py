@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from gpmtree import _kernels as _k
 from gpmtree.parallel.comm import Comm
 
 LEVELS = 4
@@ -41,10 +42,8 @@ def _chunks_numpy(x: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 def _chunks(x: np.ndarray, e: np.ndarray) -> np.ndarray:
     """_chunks_numpy's sums from the Fortran kernel (fortran/reduce.f90), the same integers."""
-    from gpmtree import _kernels
-
     xt = np.asfortranarray(np.asarray(x, dtype=np.float64).T)  # (n, k): no copy for a C-ordered x
-    return _kernels.exact_chunks_api(LEVELS, CHUNK_BITS, xt, np.asarray(e, dtype=np.int64)).T
+    return _k.exact_chunks_api(LEVELS, CHUNK_BITS, xt, np.asarray(e, dtype=np.int64)).T
 
 
 def exact_sums(comm: Comm | None, columns: list[np.ndarray]) -> np.ndarray:
