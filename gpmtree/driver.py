@@ -46,9 +46,9 @@ from gpmtree.neighbours import NeighbourList, build_neighbour_list, smoothing_fo
 from gpmtree.parallel import Comm, get_comm
 from gpmtree.parallel.domain import Domain
 from gpmtree.parallel.reduce import exact_sum
-from gpmtree.particles import Field, Particles, Registry, core_fields
+from gpmtree.particles import FIXED, Field, Particles, Registry, core_fields
 from gpmtree.physics import select as select_physics
-from gpmtree.problems import get_problem
+from gpmtree.problems import get_problem, has_fixed_particles
 from gpmtree.problems.base import Reducer, State
 from gpmtree.refine import RefineConfig, refine
 from gpmtree.runstate import Counters, RunState, Timeline
@@ -104,9 +104,11 @@ class Simulation:
         self.periodic = np.asarray(dom["periodic"], dtype=bool)
         self.skin = float(sm["skin"])
         self.refine = RefineConfig.from_scene(scene)
+        #: boundary particles held in their initial state (the problem's optional hook)
+        self.has_fixed = has_fixed_particles(self.problem, scene)
         self.registry = Registry([*core_fields(self.scheme.evolves_density), *self.scheme.fields(self.ndim),
                                   *(f for m in self.physics for f in m.fields(self.ndim)), *self.refine.fields(),
-                                  *extra_fields])
+                                  *([FIXED] if self.has_fixed else []), *extra_fields])
         self.terms = core_terms(self.ndim, self.periodic) + [t for m in self.physics
                                                               for t in m.terms(self.ndim, self.periodic)]
         self.records: list[State] = []
@@ -175,6 +177,13 @@ class Simulation:
         u = s.u if self.u_isothermal is None else np.full(s.rho.size, self.u_isothermal)
         self._p = Particles.from_arrays(s.pos, s.vel, s.rho * s.vol, s.rho, u, h, ids, registry=self.registry)
         self._p.halo = self.domain
+        if self.has_fixed:
+            if s.fixed is None or np.shape(s.fixed) != (stop - start,):
+                raise ValueError(f"problem {self.scene['meta']['problem']!r}: fixed_particles() is true but "
+                                 "initial_conditions gave no Setup.fixed mask of its particles")
+            self._p.local("fixed")[...] = np.asarray(s.fixed, dtype=bool)
+            if np.any(s.vel[:, np.asarray(s.fixed, dtype=bool)] != 0.0):
+                raise ValueError("fixed particles must start at rest")
         for m in self.physics:
             try:
                 m.initial(self._p, s)
@@ -265,7 +274,10 @@ class Simulation:
                                                   self.tree)
         self.counters.rebuilds += 1
         self.counters.wall["rebuild"] += _time.perf_counter() - t0
-        if (changed or (refined is not None and refined.changed)) and not initial:
+        # new particles (merged, split) need rates; a reset h only if the scene asks for them
+        # (smoothing.reevaluate): the rates of the last evaluation are those kdk's closing kick used
+        again = changed and bool(self.scene["smoothing"]["reevaluate"])
+        if (again or (refined is not None and refined.changed)) and not initial:
             self.evaluate()
 
     def _refine(self):
@@ -327,6 +339,12 @@ class Simulation:
             m.add_rates(self)
         if self.u_isothermal is not None:
             p.du[: p.nloc] = 0.0         # isothermal: u held (the heat goes to the bath)
+        if self.has_fixed:               # boundary particles: no motion, no change
+            held = p.local("fixed").astype(bool)
+            for name in ("acc", "drho", "du", "db"):
+                if name in self.registry:
+                    a = p.local(name)
+                    a[..., held] = 0.0
         self.counters.evaluations += 1
         self.counters.fit_fallbacks += r.nfall
         self.counters.fit_failures += r.nfail

@@ -128,6 +128,9 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
         "tolerance": Key(float, 0.33, "relative tolerance on the neighbour count",
                          lo=0.0, hi=1.0, hi_open=True),
         "skin": Key(float, 0.1, "neighbour-list skin as a fraction of h", lo=0.0, hi=1.0),
+        "reevaluate": Key(bool, True, "evaluate the rates again when a rebuild resets h (false: the step "
+                          "starts from the last evaluation's rates, as kdk's closing kick used them; one "
+                          "evaluation less per rebuild that resets h)"),
     },
     "physics": {
         "gamma": Key(float, 5.0 / 3.0, "adiabatic index (isothermal: only the stored u = cs^2/(gamma - 1), "
@@ -702,6 +705,9 @@ def _check_smoothing(smoothing: Mapping[str, Any], ctx: _Context) -> None:
     if mode == "neighbours" and smoothing["neighbours"] is None:
         raise SceneError(f"{ctx.where('smoothing.mode')}: smoothing.mode = 'neighbours' "
                          f"requires smoothing.neighbours (>= 4) to be given")
+    if mode == "fixed" and not smoothing["reevaluate"]:
+        raise SceneError(f"{ctx.where('smoothing.reevaluate', 'smoothing.mode')}: smoothing.reevaluate = false "
+                         f"has no effect with smoothing.mode = 'fixed' (h is never reset); leave it out")
 
 
 def _check_output_times(times: Sequence[float], t_end: float, ctx: _Context) -> None:

@@ -56,6 +56,42 @@ def image_code(shift_in_boxes: np.ndarray) -> np.ndarray:
     return code
 
 
+def _in_any_box(x: np.ndarray, blo: np.ndarray, bhi: np.ndarray, chunk: int = 1 << 22) -> np.ndarray:
+    """Mask of the points x (ndim, n) inside at least one of the closed boxes [blo_b, bhi_b]
+    (ndim, nb).  The points are sorted once along the axis of largest extent; each box tests
+    only the points of its slab along that axis (found by bisection), all boxes' slabs at once
+    in chunks of about ``chunk`` (point, box) pairs, so the cost is about n log n plus the
+    points in the slabs, not n times the number of boxes; the mask is exactly that of the
+    test of every point against every box."""
+    n = x.shape[1]
+    hit = np.zeros(n, dtype=bool)
+    if n == 0 or blo.shape[1] == 0:
+        return hit
+    a = int(np.argmax(np.ptp(x, axis=1)))
+    order = np.argsort(x[a], kind="stable")
+    xa = x[a, order]
+    other = [d for d in range(x.shape[0]) if d != a]
+    lo = np.searchsorted(xa, blo[a], side="left")
+    lens = np.searchsorted(xa, bhi[a], side="right") - lo
+    boxes = np.nonzero(lens > 0)[0]
+    ends = np.cumsum(lens[boxes])
+    start = 0
+    while start < boxes.size:
+        base = ends[start - 1] if start else 0
+        stop = max(int(np.searchsorted(ends, base + chunk, side="right")), start + 1)
+        bs = boxes[start:stop]
+        ln = lens[bs]
+        which = np.repeat(bs, ln)
+        pts = order[np.arange(int(ln.sum())) - np.repeat(np.cumsum(ln) - ln, ln) + np.repeat(lo[bs], ln)]
+        ok = np.ones(pts.size, dtype=bool)
+        for d in other:
+            xd = x[d, pts]
+            ok &= (xd >= blo[d, which]) & (xd <= bhi[d, which])
+        hit[pts[ok]] = True
+        start = stop
+    return hit
+
+
 class Domain:
     def __init__(self, comm: Comm, origin: np.ndarray, box: np.ndarray, periodic: np.ndarray):
         self.comm = comm
@@ -156,10 +192,7 @@ class Domain:
                 sub = np.nonzero(pre)[0]
                 if sub.size == 0:
                     continue
-                xsub = xc[:, sub]
-                hit = np.zeros(sub.size, dtype=bool)
-                for b in range(bx.shape[1]):
-                    hit |= np.all((xsub >= blo[:, b:b + 1]) & (xsub <= bhi[:, b:b + 1]), axis=0)
+                hit = _in_any_box(xc[:, sub], blo, bhi)
                 sel = cand[sub[hit]]
                 if sel.size:
                     idx_parts[r].append(sel)

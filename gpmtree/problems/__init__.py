@@ -10,6 +10,12 @@ Each module provides (fixed hooks, after Athena++'s pgen):
   errors(scene, state, t, red) -> dict         error figures against the reference; state
                                                holds this rank's particles, red reduces
   plot(scene, records, path) -> None           the paper's figure, redrawn
+and optionally
+  fixed_particles(scene) -> bool               initial_conditions marks boundary particles
+                                               (Setup.fixed) that keep their initial state:
+                                               their rates are zeroed after every evaluation,
+                                               so they neither move nor change, but act on
+                                               their neighbours (Phantom's fixed particles)
 """
 
 from __future__ import annotations
@@ -33,9 +39,16 @@ def get_problem(name: str) -> ModuleType:
     return importlib.import_module(f"gpmtree.problems.{name}")
 
 
+def has_fixed_particles(problem: ModuleType, scene) -> bool:
+    """Whether the scene's problem holds boundary particles fixed (the optional hook)."""
+    hook = getattr(problem, "fixed_particles", None)
+    return bool(hook(scene)) if hook is not None else False
+
+
 def problem_schema(name: str):
     """[problem] schema of a problem, for gpmtree.scene validation."""
     return get_problem(name).PARAMS
 
 
-__all__ = ["ProblemModule", "Setup", "State", "get_problem", "known_problems", "problem_schema"]
+__all__ = ["ProblemModule", "Setup", "State", "get_problem", "has_fixed_particles", "known_problems",
+           "problem_schema"]

@@ -22,6 +22,9 @@ class Setup:
     u: np.ndarray
     # fields of the physics modules by store name (e.g. "b": (ndim, N)), read by their initial()
     fields: dict = field(default_factory=dict)
+    # boundary particles (bool, N) that keep their initial state: no rates, no motion; given
+    # only by a problem whose fixed_particles(scene) is true
+    fixed: np.ndarray | None = None
 
 
 @dataclass

@@ -2,17 +2,27 @@
 
 The tube runs along x (times redundant directions) with the interface at x = 0: left state
 (rho, p) = (1, 1), right state (0.125, 0.1), gamma from the scene (1.4 as in Sod's paper).
-Two layouts: a periodic tube [-1, 1), whose second, mirrored interface at x = +-1 sends waves
+Three layouts: a periodic tube [-1, 1), whose second, mirrored interface at x = +-1 sends waves
 that stay out of the measured region |x| < 0.5 until t ~ 0.28 (shock speed 1.75 from x = 1,
-rarefaction head c_L = 1.18 from x = -1); or an open tube (x not periodic) a little longer
+rarefaction head c_L = 1.18 from x = -1); an open tube (x not periodic) a little longer
 than the measured region, whose end particles stay in their uniform states until the waves
-arrive (a GPM fit of a uniform field is exactly flat even one-sided).  GPM particles are a uniform lattice with masses rho V (density is a particle
-property, sec. 3.1); SPH needs equal-mass particles, so its lattice is coarser on the right by
-(rho_L/rho_R)^(1/d) per axis.  Initial discontinuities are smoothed with the first-order GPM
-average (sec. 5, problem.smooth = f_sm).
+arrive (a GPM fit of a uniform field is exactly flat even one-sided: the paper's gradient form
+only); or an open tube whose particles with |x| >= problem.fixed are boundary particles held in
+their initial state (as Phantom's set-up does): they act on their neighbours but neither move
+nor change, so the conservative form, whose force on a one-sided neighbourhood is that of a
+free surface, sees a tube that continues.  Until t = 0.2 no wave reaches |x| = 0.5 (rarefaction
+head at -0.237, shock at +0.350), so a boundary at 0.5 is exact.  The boundary layer must be
+wider than the reach of the fits next to it (2 h, and the one-sided h at the very end).
+
+GPM particles are a uniform lattice with masses rho V (density is a particle property, sec. 3.1;
+problem.layout = "uniform"), or equal-mass lattices ("equal_mass", sec. 5: GPM allows both) as
+SPH needs: the right half coarser by (rho_L/rho_R)^(1/d) per axis.  Initial discontinuities are
+smoothed with the first-order GPM average (sec. 5, problem.smooth = f_sm).
 
 Errors (against gpmtree.analysis.riemann): the mean per-particle L1 errors of rho, P, v_x and e
-in |x| < problem.measure, and the rms scatter of rho across the redundant directions.
+in |x| < problem.measure, the volume-weighted L1(rho) sum V |rho - rho_exact| / sum V (V = m/rho,
+independent of how the particles are spaced), and the rms scatter of rho across the redundant
+directions.
 """
 
 from __future__ import annotations
@@ -36,6 +46,10 @@ PARAMS = {
     "measure": Key(float, 0.5, "errors are measured in |x| < measure", lo=0.0, lo_open=True),
     "smooth": Key(float, 1.0, "initial smoothing fraction f_sm (sec. 5)", lo=0.0, hi=1.0),
     "bins": Key(int, 200, "x bins for the redundant-direction scatter", lo=1),
+    "fixed": Key(float, 0.0, "particles with |x| >= fixed are boundary particles held in their initial state "
+                             "(0: none; at least problem.measure)", lo=0.0),
+    "layout": Key(str, None, "GPM particles: a uniform lattice with masses rho V (the default) or equal-mass "
+                             "lattices; SPH always uses equal masses (not given)", choices=("uniform", "equal_mass")),
 }
 
 
@@ -45,18 +59,39 @@ def _states(scene: Scene):
 
 
 def _check_box(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """The interface sits at x = 0; the tube must extend past the measured region on both sides."""
+    """The interface sits at x = 0; the tube must extend past the measured region on both sides,
+    and boundary particles (problem.fixed) must lie outside it and inside the tube."""
+    from gpmtree.scene import SceneError
+
     origin, box = box_of(scene)
     w = scene["problem"]["measure"]
     if not (origin[0] < -w and origin[0] + box[0] > w):
-        from gpmtree.scene import SceneError
-
         raise SceneError(f"{scene.path}: the sod tube [{origin[0]}, {origin[0] + box[0]}) must contain the measured "
                          f"region |x| < problem.measure = {w} (domain.origin, domain.box)")
+    if scene["scheme"]["name"] == "sph" and scene["problem"]["layout"] is not None:
+        raise SceneError(f"{scene.path}: problem.layout = {scene['problem']['layout']!r} is only meaningful with "
+                         f"scheme.name = 'gpm' (SPH always uses equal-mass lattices; leave it out)")
+    f = scene["problem"]["fixed"]
+    if f > 0.0 and f < w:
+        raise SceneError(f"{scene.path}: problem.fixed = {f} would hold particles of the measured region |x| < "
+                         f"problem.measure = {w} fixed (it must be 0 or at least {w})")
+    if f > 0.0 and not (origin[0] < -f and origin[0] + box[0] > f):
+        raise SceneError(f"{scene.path}: problem.fixed = {f} leaves no boundary particles in the tube "
+                         f"[{origin[0]}, {origin[0] + box[0]}) (domain.origin, domain.box)")
     return origin, box
 
 
-def _sph_lattices(scene: Scene):
+def fixed_particles(scene: Scene) -> bool:
+    """Boundary particles |x| >= problem.fixed (the optional hook of gpmtree.problems)."""
+    return scene["problem"]["fixed"] > 0.0
+
+
+def _equal_mass(scene: Scene) -> bool:
+    return scene["scheme"]["name"] == "sph" or scene["problem"]["layout"] == "equal_mass"
+
+
+
+def _equal_mass_lattices(scene: Scene):
     """Equal-mass lattices: the right half coarser by (rho_L/rho_R)^(1/d) per axis."""
     origin, box = _check_box(scene)
     (rl, _, _), (rr, _, _) = _states(scene)
@@ -73,17 +108,17 @@ def _sph_lattices(scene: Scene):
 
 
 def count(scene: Scene) -> int:
-    if scene["scheme"]["name"] != "sph":
+    if not _equal_mass(scene):
         return lattice_count(scene)
-    (nl, _, _), (nr, _, _) = _sph_lattices(scene)
+    (nl, _, _), (nr, _, _) = _equal_mass_lattices(scene)
     return int(np.prod(nl) + np.prod(nr))
 
 
-def _sph_positions(scene: Scene, start: int, stop: int):
+def _equal_mass_positions(scene: Scene, start: int, stop: int):
     part = scene["particles"]
     parts, vols = [], []
     offset = 0
-    for k, (n, o, b) in enumerate(_sph_lattices(scene)):
+    for k, (n, o, b) in enumerate(_equal_mass_lattices(scene)):
         total = int(np.prod(n))
         a, z = max(start - offset, 0), min(stop - offset, total)
         if z > a:
@@ -98,8 +133,8 @@ def _sph_positions(scene: Scene, start: int, stop: int):
 def initial_conditions(scene: Scene, start: int = 0, stop: int | None = None) -> Setup:
     _check_box(scene)
     stop = count(scene) if stop is None else stop
-    if scene["scheme"]["name"] == "sph":
-        pos, vol = _sph_positions(scene, start, stop)
+    if _equal_mass(scene):
+        pos, vol = _equal_mass_positions(scene, start, stop)
     else:
         pos, vol = default_positions(scene, start, stop)
     (rl, _, pl), (rr, _, pr) = _states(scene)
@@ -107,7 +142,9 @@ def initial_conditions(scene: Scene, start: int = 0, stop: int | None = None) ->
     left = pos[0] < 0.0
     rho = np.where(left, rl, rr)
     p = np.where(left, pl, pr)
-    return Setup(pos, vol, rho, np.zeros_like(pos, order="F"), p / ((g - 1.0) * rho))
+    f = scene["problem"]["fixed"]
+    fixed = np.abs(pos[0]) >= f if f > 0.0 else None
+    return Setup(pos, vol, rho, np.zeros_like(pos, order="F"), p / ((g - 1.0) * rho), fixed=fixed)
 
 
 def reference(scene: Scene, x: np.ndarray, t: float) -> dict[str, np.ndarray]:
@@ -123,12 +160,15 @@ def errors(scene: Scene, state: State, t: float, red: Reducer | None = None) -> 
     x = state.pos[:, m]
     ref = reference(scene, x, t)
     # reproducible sums (the same bits for any rank count and storage order)
-    sums = exact_sums(red.comm, [np.abs(state.rho[m] - ref["rho"]), np.abs(state.pres[m] - ref["p"]),
+    vol = state.mass[m] / state.rho[m]
+    drho = np.abs(state.rho[m] - ref["rho"])
+    sums = exact_sums(red.comm, [drho, np.abs(state.pres[m] - ref["p"]),
                                  np.abs(state.vel[0, m] - ref["vx"]), np.abs(state.u[m] - ref["u"]),
-                                 np.ones(int(np.count_nonzero(m)))])
+                                 np.ones(int(np.count_nonzero(m))), vol * drho, vol])
     cnt = max(sums[4], 1.0)
     out = {"rho_L1": float(sums[0] / cnt), "p_L1": float(sums[1] / cnt), "v_L1": float(sums[2] / cnt),
-           "e_L1": float(sums[3] / cnt), "measured_particles": int(sums[4])}
+           "e_L1": float(sums[3] / cnt), "measured_particles": int(sums[4]),
+           "rho_L1_volume": float(sums[5] / max(sums[6], 1e-300))}
     if t > 0.0:
         out.update(_l1_shares(scene, x[0], np.abs(state.rho[m] - ref["rho"]), state.h[m], t, cnt, red))
     if state.pos.shape[0] > 1:

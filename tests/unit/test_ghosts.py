@@ -59,3 +59,24 @@ def test_wrap_positions():
     pos = np.array([[-0.1, 1.05, 0.5], [0.2, 0.3, 2.5]])
     wrap_positions(pos, np.zeros(2), np.array([1.0, 1.0]), np.array([True, False]))
     assert np.allclose(pos[0], [0.9, 0.05, 0.5]) and np.allclose(pos[1], [0.2, 0.3, 2.5])
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 1 << 22])
+def test_halo_box_test_equals_every_point_against_every_box(chunk, rng):
+    """The halo plan's sorted-slab test (gpmtree.parallel.domain._in_any_box) selects exactly the
+    points that a test of every point against every box selects, including boxes shrunk to a
+    point, boxes with no point and chunks that split the (point, box) pairs."""
+    from gpmtree.parallel.domain import _in_any_box
+
+    for _ in range(60):
+        nd, n, nb = int(rng.integers(1, 4)), int(rng.integers(0, 400)), int(rng.integers(1, 70))
+        scale = np.array([3.0, 1.0, 0.2])[:nd, None]
+        x = rng.random((nd, n)) * scale
+        c, w = rng.random((nd, nb)) * scale, rng.random((nd, nb)) * 0.3
+        lo, hi = c - w, c + w
+        if n:
+            lo[:, 0] = hi[:, 0] = x[:, 0]           # a degenerate box on a point: closed bounds
+        want = np.zeros(n, dtype=bool)
+        for b in range(nb):
+            want |= np.all((x >= lo[:, b:b + 1]) & (x <= hi[:, b:b + 1]), axis=0)
+        assert np.array_equal(_in_any_box(x, lo, hi, chunk=chunk), want)
