@@ -42,7 +42,7 @@ from gpmtree.io.checkpoint import index_path, load_checkpoint, prune, write_chec
 from gpmtree.io.snapshot import read_snapshot, snapshot_filename, write_snapshot
 from gpmtree.kernels import HydroRates
 from gpmtree.log import get_logger
-from gpmtree.neighbours import NeighbourList, build_neighbour_list, smoothing_for_count
+from gpmtree.neighbours import NeighbourList, build_neighbour_list, smoothing_for_count, smoothing_from_lists
 from gpmtree.parallel import Comm, get_comm
 from gpmtree.parallel.domain import Domain
 from gpmtree.parallel.reduce import exact_sum
@@ -264,10 +264,13 @@ class Simulation:
         t0 = _time.perf_counter()
         p = self.p
         n = p.nloc
+        # new h from the current lists where they are complete (before the particles move in
+        # storage; the rest, if any, by the tree search of _adapt_smoothing)
+        listed = False if initial or self.nl is None else self._smoothing_from_lists()
         wrap_positions(p.pos[:, :n], self.origin, self.box, self.periodic)
         self._migrate(np.ones(n) if self.nl is None else np.diff(self.nl.offsets).astype(np.float64))
         refined = self._refine() if self.refine.active and not initial else None
-        changed = self._adapt_smoothing(initial, refined.touched if refined is not None else ())
+        changed = self._adapt_smoothing(initial, refined.touched if refined is not None else ()) or listed
         p = self.p  # (the store's arrays were replaced)
         self._make_ghosts()
         self.tree, self.nl = build_neighbour_list(p, self.scheme.list_mode, self.skin, self.search_buffers,
@@ -290,6 +293,23 @@ class Simulation:
                           self.t, res.merges, res.merges_halo, res.splits, self.ntotal)
         self.counters.wall["refine"] = self.counters.wall.get("refine", 0.0) + _time.perf_counter() - t0
         return res
+
+    def _smoothing_from_lists(self) -> bool:
+        """Variable h of the particles whose count left N +- tol N, from their list rows where
+        those are complete (gpmtree.neighbours.smoothing_from_lists: the same h as the tree
+        search, without its wider halo); True if any h changed on any rank."""
+        sm = self.scene["smoothing"]
+        if sm["mode"] != "neighbours":
+            return False
+        p, k = self.p, int(sm["neighbours"])
+        flag = np.abs(p.nneigh - k) > sm["tolerance"] * k
+        dmax = self.comm.allreduce_max(self.nl.max_displacement(p))
+        rows, h, cnt = smoothing_from_lists(p, self.nl, k, flag, dmax)
+        p.h[rows] = h
+        p.nneigh[rows] = cnt
+        done = int(self.comm.allreduce_sum(float(rows.size)))
+        self.counters.h_resets += done
+        return done > 0
 
     def _adapt_smoothing(self, initial: bool, force: tuple[int, ...] = ()) -> bool:
         """Variable h: particles whose count left N +- tol N get h between the N-th and

@@ -91,7 +91,7 @@ def core_fields(evolves_density: bool = True) -> list[Field]:
 
 #: boundary particles that keep their initial state (declared only when a problem has them;
 #: ``Setup.fixed``): 1 = fixed, 0 = evolved.  Moves with the particle; checkpointed.
-FIXED = Field("fixed", dtype=np.int8, ghost=False, doc="1: a boundary particle held in its initial state")
+FIXED = Field("fixed", dtype=np.int32, ghost=False, doc="1: a boundary particle held in its initial state")
 
 
 class Registry:

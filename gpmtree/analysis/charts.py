@@ -3,13 +3,16 @@ particle count over a ladder of resolutions, for GPM order 1, GPM order 2, GPM o
 conservative form with the continuous weight (Sod only, see wave_methods) and reference SPH,
 and for Euler against kick-drift-kick.
 
-    gpmtree charts [--out reports/charts] [--quick] [--only soundwave,sod,mhd_wave,vortex,collapse]
+    gpmtree charts [--out reports/charts] [--quick] [--only soundwave,sod,sod_3d,mhd_wave,vortex,collapse]
 
 * linear sound wave (runs/hydro/soundwave_2d.toml, one period, pseudo-random lattice with
   jitter 0.25 so the fit order matters, h = 3.13 spacings): L1 error of v_x in units of the
   amplitude against the analytic wave;
 * Sod tube (runs/hydro/sod_2d.toml, t = 0.2, GPM h = 3 spacings, SPH and conservative GPM
   28 neighbours): mean L1 density error per particle against the exact Riemann solution;
+* 3-D Sod tube for time to accuracy (runs/hydro/sod_3d_fast.toml and its lower rungs, each run
+  under ``mpirun -n 2`` and timed as a whole command): L1(rho) per particle and volume-weighted,
+  with the peer's points (Phantom, measured elsewhere: analysis/data/peers_sod3d.csv);
 * fast MHD wave at 45 degrees (runs/mhd/linear_wave.toml, one period): phase-speed error, GPM
   order 1 and 2 and the reference SPMHD (MHD_METHODS);
 * magnetized vortex (runs/mhd/vortex.toml): rms error of b against the kinematic solution
@@ -106,6 +109,70 @@ def sod_ladder(quick: bool) -> list[dict]:
                          "error": m["errors"]["rho_L1"], "steps": m["steps"]})
             print(f"  sod  nx={nx:4d} {label:24s} L1 {rows[-1]['error']:.3e}  {m['wall_time_s']:.2f} s", flush=True)
     return rows
+
+
+#: 3-D Sod rungs of runs/hydro/sod_3d_fast.toml (issue "Time to accuracy"): lattice spacing, particles
+#: across the tube's fixed 0.035 cross-section; the tube is [-L, L) with L the measured half-length
+#: 0.5 rounded up to whole planes plus the 12-plane boundary layer
+SOD3D_RUNGS = {"quick": [(0.007, 5)], "full": [(0.007, 5), (0.005, 7), (0.0035, 10), (0.0025, 14)]}
+
+
+def sod3d_overrides(spacing: float, across: int) -> list[str]:
+    """Scene overrides of one rung of the 3-D Sod ladder (the scene's own rung: 0.0025, 14)."""
+    half = int(np.ceil(0.5 / spacing - 1e-9)) + 12
+    length = half * spacing
+    width = across * spacing
+    return [f"particles.n=[{2 * half},{across},{across}]", f"domain.box=[{2 * length:.10g},{width:.10g},{width:.10g}]",
+            f"domain.origin=[{-length:.10g},0,0]"]
+
+
+def _mpirun_scene(scene: Path, overrides: list[str], ranks: int = 2) -> tuple[dict, float]:
+    """Run a scene as a command (under mpirun with ``ranks`` ranks where mpirun exists) and
+    return its metrics and the wall time of the whole command."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    env = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMP_NUM_THREADS="1")
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "gpmtree", "run", str(scene), "--quiet", "--out", tmp, "--overwrite",
+               *[a for o in overrides for a in ("--set", o)]]
+        if shutil.which("mpirun") is not None and ranks > 1:
+            cmd = ["mpirun", "-n", str(ranks), "--oversubscribe", *cmd]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        return json.loads((Path(tmp) / "metrics.json").read_text()), wall
+
+
+def sod3d_ladder(quick: bool) -> list[dict]:
+    rows = []
+    for spacing, across in SOD3D_RUNGS["quick" if quick else "full"]:
+        ov = [*sod3d_overrides(spacing, across), "output.plots=false"]
+        m, wall = _mpirun_scene(_runs() / "hydro/sod_3d_fast.toml", ov)
+        e = m["errors"]
+        rows.append({"problem": "sod_3d", "method": "GPM cons. order 1, CFL 0.3, 2 ranks", "particles": m["particles"],
+                     "measured": e["measured_particles"], "wall_s": wall, "loop_s": m["wall_time_s"],
+                     "error": e["rho_L1"], "error_volume": e["rho_L1_volume"], "steps": m["steps"],
+                     "ranks": m["ranks"], "spacing": spacing, "across": across})
+        print(f"  sod3d spacing {spacing} ({across} across): L1 {e['rho_L1']:.3e} (volume {e['rho_L1_volume']:.3e}) "
+              f"{m['particles']} particles, {m['steps']} steps, {wall:.1f} s", flush=True)
+    return rows
+
+
+def sod3d_peers() -> list[dict]:
+    """The peer's 3-D Sod points (Phantom, measured elsewhere on a machine like this one)."""
+    from importlib.resources import files
+
+    text = (files("gpmtree.analysis") / "data" / "peers_sod3d.csv").read_text()
+    rows = csv.DictReader(line for line in text.splitlines() if not line.startswith("#"))
+    return [{"method": f"Phantom {r['kernel']} {r['neighbours']} (measured elsewhere)", "particles": int(r["particles"]),
+             "wall_s": float(r["wall_s"]), "error": float(r["L1_rho"])} for r in rows]
 
 
 #: MHD ladders' methods: label, scheme, order, form
@@ -210,7 +277,7 @@ def fastest(rows: list[dict]) -> tuple[float, str | None]:
     return target, who
 
 
-def chart(rows: list[dict], title: str, ylabel: str, path: Path) -> str | None:
+def chart(rows: list[dict], title: str, ylabel: str, path: Path, peers: list[dict] | None = None) -> str | None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -222,11 +289,15 @@ def chart(rows: list[dict], title: str, ylabel: str, path: Path) -> str | None:
         rs = sorted((r for r in rows if r["method"] == name), key=lambda r: r["particles"])
         axes[0].loglog([r["wall_s"] for r in rs], [r["error"] for r in rs], "o-", label=name)
         axes[1].loglog([r["particles"] for r in rs], [r["error"] for r in rs], "o-", label=name)
+    for name in dict.fromkeys(r["method"] for r in peers or ()):
+        rs = sorted((r for r in peers if r["method"] == name), key=lambda r: r["particles"])
+        for ax, key in zip(axes, ("wall_s", "particles")):
+            ax.loglog([r[key] for r in rs], [r["error"] for r in rs], "s--", mfc="none", label=name)
     for ax in axes:
         ax.axhline(target, color="grey", lw=0.8, ls=":")
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_xlabel("wall time [s] (one core)")
+    axes[0].set_xlabel("wall time [s] (one core)" if not peers else "wall time [s] (2 cores)")
     axes[1].set_xlabel("particles")
     axes[0].legend(fontsize=7)
     fig.suptitle(f"{title}: fastest to error {target:.2e} is {who}", fontsize=9)
@@ -239,11 +310,16 @@ def chart(rows: list[dict], title: str, ylabel: str, path: Path) -> str | None:
 CHARTS = {  # name: ladder, title, error label
     "soundwave": (wave_ladder, "Linear sound wave (2-D, pseudo-random, t = 1)", "L1(v_x) / amplitude"),
     "sod": (sod_ladder, "Sod tube (2-D, t = 0.2)", "mean L1(rho) per particle"),
+    "sod_3d": (sod3d_ladder, "Sod tube (3-D, t = 0.2, 2 ranks)", "mean L1(rho) per particle"),
     "mhd_wave": (mhd_wave_ladder, "Fast MHD wave at 45 deg (3-D lattice, t = 0.5)", "|phase speed error|"),
     "vortex": (vortex_ladder, "Magnetized vortex (2-D, pseudo-random)", "rms |b - b_exact| / b0"),
     "collapse": (collapse_ladder, "Isothermal collapse in the eq.-19 well (3-D box)",
                  "max shell error of rho vs equilibrium"),
 }
+
+
+#: peers' points drawn on a chart, measured elsewhere
+PEERS = {"sod_3d": sod3d_peers}
 
 
 def make_charts(out: Path, quick: bool = False, only: str = ",".join(CHARTS)) -> dict:
@@ -258,5 +334,5 @@ def make_charts(out: Path, quick: bool = False, only: str = ",".join(CHARTS)) ->
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-        result[name] = chart(rows, title, ylabel, out / f"{name}.png")
+        result[name] = chart(rows, title, ylabel, out / f"{name}.png", peers=PEERS.get(name, lambda: None)())
     return result

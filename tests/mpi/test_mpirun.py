@@ -30,6 +30,11 @@ CASES = {
     # conservative GPM (symmetric lists, operators exchanged with the ghosts), adaptive h
     "sod_conservative": ("hydro/sod_2d_conservative.toml", "particles.n=[200,5]", "time.dt_fixed=2e-4",
                          "time.t_end=0.1", "output.times=[]"),
+    # the open tube closed by boundary particles (a migrating int field), CFL 0.3, h from the
+    # lists at rebuilds, no evaluation after an h reset (the time-to-accuracy set-up)
+    "sod_fixed": ("hydro/sod_2d_conservative.toml", "particles.n=[112,5]", "domain.box=[1.12,0.05]",
+                  "domain.origin=[-0.56,0]", "domain.periodic=[false,true]", "problem.fixed=0.5", "time.cfl=0.3",
+                  "smoothing.reevaluate=false", "time.t_end=0.1", "output.times=[]"),
     # ideal MHD, gradient form: the field in the fits, the halo and the snapshot
     "mhd_wave": ("mhd/linear_wave.toml", "time.dt_fixed=1e-3", "time.t_end=0.05", "output.times=[]"),
     # ideal MHD, conservative form on pseudo-random particles (Maxwell stress through the adjoint)

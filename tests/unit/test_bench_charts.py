@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from gpmtree.analysis.charts import fastest
@@ -67,6 +68,32 @@ def test_charts_quick_vortex(tmp_path):
         if label.startswith("GPM"):
             assert float(lad[1]["error"]) < float(lad[0]["error"]), label
     assert "vortex: fastest to the common error level:" in r.stdout
+
+
+def test_charts_quick_sod_3d(tmp_path):
+    """The 3-D Sod ladder's quick rung (spacing 0.007, 5 across, under mpirun -n 2 where it
+    exists): the rung's tube holds the measured region and its boundary layer, the error is
+    the scene's own figure (bounded by the peer's coarsest point, 8.74e-3: measured 7.5e-3),
+    and the chart carries the peer's points."""
+    from gpmtree.analysis.charts import sod3d_overrides, sod3d_peers
+
+    ov = sod3d_overrides(0.0025, 14)       # the scene's own rung: the overrides reproduce it
+    assert ov == ["particles.n=[424,14,14]", "domain.box=[1.06,0.035,0.035]", "domain.origin=[-0.53,0,0]"]
+    env = dict(os.environ, PYTHONSAFEPATH="1")
+    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", "sod_3d", "--out",
+                        str(tmp_path)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "sod_3d.png").stat().st_size > 10_000
+    rows = list(csv.DictReader((tmp_path / "sod_3d.csv").open()))
+    assert len(rows) == 1
+    row = rows[0]
+    planes = -0.588 + (np.arange(168) + 0.5) * 0.007           # the rung's lattice planes along x
+    assert int(row["particles"]) == 168 * 25
+    assert int(row["measured"]) == np.count_nonzero(np.abs(planes) < 0.5) * 25
+    assert 0.0 < float(row["error"]) < 8.74e-3 and float(row["error_volume"]) > 0.0
+    peers = sod3d_peers()
+    assert len(peers) == 6 and all("measured elsewhere" in p["method"] for p in peers)
+    assert min(p["error"] for p in peers) == 3.28e-3
 
 
 def check_charts(out, log: str) -> None:
