@@ -11,13 +11,15 @@ lists are gathered with a 10 % skin (radius 1.1 h) as in a run.  For order 1 and
   * conservative: gpm_hydro_conservative (the conservative form's pair loop, given B),
 old and new alternately, `--repeats` times (thread CPU time), and prints medians with the
 min-max spread and the speed-up of the medians and of the best times (on a shared machine the best
-time is the least disturbed one; the DGEMM figure is a median and is disturbed likewise):
+time is the least disturbed one; the DGEMM figure is its best of 5 likewise):
 particle-updates/s, GFlop/s counted from the matrix sizes (gpmtree.bench.fit_flops, the count of
 `gpmtree bench`: moments, Cholesky, solves for ndim+2 fields) and that as a % of this machine's
 one-core DGEMM (numpy 2000^3 matmul with one BLAS thread, measured in a subprocess at the start),
 and the largest relative difference between the two kernels' outputs.
 
   OMP_NUM_THREADS=1 nice -n 10 python benchmarks/bench_fits.py [--side 30] [--repeats 7]
+  ... --orders 1 --neighbours 113 --skin 0.3 --hvar 0.05 --parts operators,conservative  (the 3-D
+      conservative Sod's kernels: order 1, 113 neighbours, skin 0.3, adaptive h)
 """
 
 from __future__ import annotations
@@ -37,21 +39,25 @@ from gpmtree.tree import build_tree, curve_order, neighbours
 
 
 def dgemm_rate(n: int = 2000, repeats: int = 5) -> float:
-    """One-core numpy DGEMM, flop/s (median of repeats, n^3 matmul)."""
+    """One-core numpy DGEMM, flop/s (best of repeats, n^3 matmul: the peak, least disturbed on a
+    shared machine)."""
     code = ("import numpy as np, time\n"
             f"a = np.random.default_rng(0).random(({n}, {n})); b = a.copy(); a @ b\n"
             "ts = []\n"
             f"for _ in range({repeats}):\n"
             "    t = time.perf_counter(); a @ b; ts.append(time.perf_counter() - t)\n"
-            f"print(2.0 * {n}**3 / np.median(ts))\n")
+            f"print(2.0 * {n}**3 / np.min(ts))\n")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     return float(out.stdout.strip())
 
 
-def particles(side: int, k: int, seed: int = 1):
-    """Jittered lattice, interior particles first; returns pos, h, nloc and the CSR lists."""
-    pad = 3
+def particles(side: int, k: int, seed: int = 1, skin: float = 0.1, hvar: float = 0.0):
+    """Jittered lattice, interior particles first; returns pos, h, nloc and the CSR lists (radius
+    (1 + skin) h); hvar > 0 scales each h by a uniform factor in [1 - hvar, 1 + hvar] (seed 3), so
+    that h_j differs from h_i as with adaptive h (the conservative form's second exp)."""
+    h0 = (3.0 * (k + 1) / (4.0 * np.pi)) ** (1.0 / 3.0)
+    pad = max(3, int(np.ceil((1.0 + skin) * (1.0 + hvar) * h0 + 0.4)))   # the locals' lists lie inside
     ns = side + 2 * pad
     g = (np.arange(ns) + 0.5)
     pos = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1)
@@ -63,8 +69,10 @@ def particles(side: int, k: int, seed: int = 1):
     o1 = curve_order(np.asfortranarray(pos[:, :nloc]))
     o2 = curve_order(np.asfortranarray(pos[:, nloc:])) + nloc
     pos = np.asfortranarray(pos[:, np.concatenate([o1, o2])])
-    h = np.full(pos.shape[1], (3.0 * (k + 1) / (4.0 * np.pi)) ** (1.0 / 3.0))
-    rad = 1.1 * h
+    h = np.full(pos.shape[1], h0)
+    if hvar > 0.0:
+        h *= 1.0 + hvar * (2.0 * np.random.default_rng(3).random(h.size) - 1.0)
+    rad = (1.0 + skin) * h
     tree = build_tree(pos, rad)
     off, idx = neighbours(tree, pos, rad, nloc)
     return pos, h, nloc, np.ascontiguousarray(off), np.ascontiguousarray(idx), tree
@@ -99,6 +107,20 @@ def step_rates(order: int, k: int, side: int, repeats: int, form: str = "gradien
     return sim.p.nloc, t
 
 
+def load_baseline(path: str):
+    """Another build's extension module (e.g. the previous commit's gpmtree/_kernels*.so, copied
+    aside), loaded beside gpmtree._kernels in this process; its gpm_gpm kernels then stand in for
+    the gpm_gpm_ref ones, so that old and new are the same code but for the change being timed."""
+    import importlib.machinery
+    import importlib.util
+
+    loader = importlib.machinery.ExtensionFileLoader("_kernels", path)
+    spec = importlib.util.spec_from_file_location("_kernels", path, loader=loader)
+    mod = importlib.util.module_from_spec(spec)
+    loader.exec_module(mod)
+    return mod
+
+
 def reldiff(a, b) -> float:
     a, b = np.asarray(a, float), np.asarray(b, float)
     scale = np.max(np.abs(b)) if b.size else 1.0
@@ -110,15 +132,19 @@ def main() -> None:
     ap.add_argument("--side", type=int, default=30, help="interior particles per side (30: 2.7e4)")
     ap.add_argument("--neighbours", type=int, default=45)
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--skin", type=float, default=0.1, help="list radius (1 + skin) h (a run's smoothing.skin)")
+    ap.add_argument("--hvar", type=float, default=0.0, help="relative spread of h (0: uniform h)")
     ap.add_argument("--orders", default="1,2")
     ap.add_argument("--step", action="store_true",
                     help="also the whole kdk step of `gpmtree bench` (32^3 pseudo-random, wall time)")
     ap.add_argument("--parts", default="fit,hydro,operators,conservative")
+    ap.add_argument("--baseline", default="",
+                    help="path of another build's _kernels*.so: its gpm_gpm kernels are the 'old' ones")
     args = ap.parse_args()
 
     dg = dgemm_rate()
     print(f"DGEMM 2000^3, one thread: {dg / 1e9:.1f} GFlop/s")
-    pos, h, nloc, off, idx, tree = particles(args.side, args.neighbours)
+    pos, h, nloc, off, idx, tree = particles(args.side, args.neighbours, skin=args.skin, hvar=args.hvar)
     n = pos.shape[1]
     rng = np.random.default_rng(2)
     vel = np.asfortranarray(1e-2 * rng.standard_normal((3, n)))
@@ -132,18 +158,56 @@ def main() -> None:
 
     # the conservative form: B of every particle (locals and the cloud around them, from the
     # old kernel, so both forms see the same B) and the symmetric lists of the locals
-    bops = {}
+    bops, offs, idxs = {}, None, None
     if "conservative" in args.parts:
-        offa, idxa = (np.ascontiguousarray(a) for a in neighbours(tree, pos, 1.1 * h, n))
-        offs, idxs = (np.ascontiguousarray(a) for a in neighbours(tree, pos, 1.1 * h, nloc, mode="symmetric"))
+        offa, idxa = (np.ascontiguousarray(a) for a in neighbours(tree, pos, (1.0 + args.skin) * h, n))
+        offs, idxs = (np.ascontiguousarray(a) for a in neighbours(tree, pos, (1.0 + args.skin) * h, nloc,
+                                                                  mode="symmetric"))
         for o in map(int, args.orders.split(",")):
             bops[o] = _k.gpm_operators_ref_api(o, pos, mass, h, wc, offa, idxa, RCOND_MIN, nbasis(3, o))[0]
     nob = np.zeros((0, pos.shape[1]), order="F")  # no magnetic field (the kernels' nbf = 0)
+    if args.baseline:
+        kb = load_baseline(args.baseline)
+        new_calls = _calls(_k, pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx, nloc, nob,
+                           alpha, beta, eps, fields)
+        old_calls = _calls(kb, pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx, nloc, nob,
+                           alpha, beta, eps, fields)
+        calls = {p: (lambda o, ref, p=p: (old_calls if ref else new_calls)[p](o)) for p in new_calls}
+    else:
+        calls = _ref_calls(pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx, nloc, nob,
+                           alpha, beta, eps, fields)
+    _time(calls, args, nloc, n, off, dg)
+    if args.step:
+        for order in map(int, args.orders.split(",")):
+            n_, t = step_rates(order, args.neighbours, 32, max(2, args.repeats // 2))
+            old, new = (n_ / float(np.median(t[r])) for r in (True, False))
+            bo, bn = (n_ / float(np.min(t[r])) for r in (True, False))
+            print(f"3-D order {order} kdk step (wall, {n_} particles)  median old {old:.3g}/s new {new:.3g}/s "
+                  f"speed-up {new / old:.2f}; best old {bo:.3g}/s new {bn:.3g}/s speed-up {bn / bo:.2f}", flush=True)
 
-    def _nomhd(out):  # the new kernels' outputs without db, divb: the old kernels' order
-        return out[:4] + out[6:]
 
-    calls = {
+def _nomhd(out):  # the new kernels' outputs without db, divb: the old kernels' order
+    return out[:4] + out[6:]
+
+
+def _calls(km, pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx, nloc, nob, alpha, beta, eps,
+           fields) -> dict:
+    """The four timed calls of one build's gpm_gpm kernels (module km), by order."""
+    return {
+        "conservative": lambda o: _nomhd(km.gpm_hydro_conservative_api(
+            o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], nob, nob, offs, idxs, alpha, beta, eps, nloc=nloc)),
+        "fit": lambda o: km.gpm_fit_api(o, pos, mass, h, wc, fields, off, idx, RCOND_MIN, nloc=nloc),
+        "hydro": lambda o: _nomhd(km.gpm_hydro_api(o, pos, vel, mass, rho, pres, cs, h, wc, nob, off, idx, alpha,
+                                                   beta, eps, RCOND_MIN, 0.0, 0.0, 0, 0.0, nloc=nloc)),
+        "operators": lambda o: km.gpm_operators_api(o, pos, mass, h, wc, off, idx, RCOND_MIN, nbasis(3, o),
+                                                    nloc=nloc),
+    }
+
+
+def _ref_calls(pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx, nloc, nob, alpha, beta, eps,
+               fields) -> dict:
+    """The four timed calls, new (gpm_gpm) or old (gpm_gpm_ref) by the flag ref."""
+    return {
         "conservative": lambda o, ref: _k.gpm_hydro_conservative_ref_api(
             o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], offs, idxs, alpha, beta, eps, nloc=nloc) if ref else
         _nomhd(_k.gpm_hydro_conservative_api(o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], nob, nob, offs, idxs,
@@ -157,6 +221,10 @@ def main() -> None:
         "operators": lambda o, ref: (_k.gpm_operators_ref_api if ref else _k.gpm_operators_api)(
             o, pos, mass, h, wc, off, idx, RCOND_MIN, nbasis(3, o), nloc=nloc),
     }
+
+
+def _time(calls: dict, args, nloc: int, n: int, off, dg: float) -> None:
+    """Time the calls old and new alternately and print one line per order and part."""
     nn = None
     for order in map(int, args.orders.split(",")):
         for part in args.parts.split(","):
@@ -167,6 +235,7 @@ def main() -> None:
                 print(f"{nloc} local particles of {n}; mean neighbours inside h {nn:.1f} (self excluded); "
                       f"row length {np.mean(np.diff(off)):.1f}")
             diff = max(reldiff(a, b) for a, b in zip(out_new, out_old))
+            same = all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in zip(out_new, out_old))
             t = {False: [], True: []}
             for _ in range(args.repeats):
                 for ref in (True, False):
@@ -181,17 +250,9 @@ def main() -> None:
                 line.append(f"{name} {nloc / tm:.3g}/s [{nloc / ts.max():.3g}-{nloc / ts.min():.3g}] "
                             f"{flops / tm / 1e9:.2f} GF/s {100 * flops / tm / dg:.1f}%")
             line.append(f"speed-up median {np.median(t[True]) / np.median(t[False]):.2f} "
-                        f"best {np.min(t[True]) / np.min(t[False]):.2f}  max rel diff {diff:.1e}")
+                        f"best {np.min(t[True]) / np.min(t[False]):.2f}  max rel diff {diff:.1e}"
+                        f" ({'bit-identical' if same else 'bits differ'})")
             print("  ".join(line), flush=True)
-
-
-    if args.step:
-        for order in map(int, args.orders.split(",")):
-            n_, t = step_rates(order, args.neighbours, 32, max(2, args.repeats // 2))
-            old, new = (n_ / float(np.median(t[r])) for r in (True, False))
-            bo, bn = (n_ / float(np.min(t[r])) for r in (True, False))
-            print(f"3-D order {order} kdk step (wall, {n_} particles)  median old {old:.3g}/s new {new:.3g}/s "
-                  f"speed-up {new / old:.2f}; best old {bo:.3g}/s new {bn:.3g}/s speed-up {bn / bo:.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -706,6 +706,12 @@ contains
 
     if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro_conservative: nbf must be 0 or ndim"
     if (nlam /= 0 .and. nlam /= ndim) error stop "gpm_hydro_conservative: nlam must be 0 or ndim"
+    if (ndim == 3 .and. nbo == 4 .and. nbf == 0 .and. nlam == 0) then   ! the common case, same bits
+      call cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, offsets, indices, alpha, beta, &
+                          eps, acc, drho, de, divv, snn, vrel, nneigh)
+      divb = 0.0_dp
+      return
+    end if
     bk = 0.0_dp
     do k = 1, nloc
       hk = h(k)
@@ -811,6 +817,174 @@ contains
       end if
     end do
   end subroutine gpm_hydro_conservative
+
+  !> gpm_hydro_conservative for the common case 3-D, first order (nbo = 4), hydrodynamics
+  !> (nbf = 0), plain pair vectors (nlam = 0): the same operations on the same values in the same
+  !> order for every sum, so the results are bit-identical to the general loop, restructured into
+  !> passes over one particle's row so that no pass has a call or an unpredictable branch:
+  !>   1. branch-free compaction of the entries inside max(h_k, h_j) (the skin entries dropped),
+  !>   2. the weights exp(-4 r^2/h^2) - wcut (the only calls; glibc's scalar exp),
+  !>   3. every pair's terms (G_kj, q_kj, A_kj and A_jk), each side selected with merge by
+  !>      r < h_k, r < h_j (a deselected term is +0, and x - (+0) = x, x + (+0) = x here because
+  !>      the sums start at +0 and so never become -0),
+  !>   4. the sums over the row in row order, as in the general loop.
+  !> vol = m/rho per particle is the same division as the general loop's m_j/rho_j.
+  subroutine cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, offsets, indices, alpha, &
+                            beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
+    integer, intent(in) :: ntot, nloc
+    real(dp), intent(in) :: pos(3, ntot), vel(3, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+    real(dp), intent(in) :: wcut, bop(4, 3, ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(*)
+    real(dp), intent(in) :: alpha, beta, eps
+    real(dp), intent(out) :: acc(3, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+    integer(i4), intent(out) :: nneigh(nloc)
+    integer :: k, j, l, nn, ld, kmin
+    integer(i8) :: kk
+    integer, allocatable :: jl(:)
+    real(dp), allocatable :: dxl(:, :), r2l(:), wkl(:), wjl(:), term(:, :), vol(:)
+    logical, allocatable :: ink(:)
+    real(dp) :: dx(3), bk(4, 3), r2, hk, hj, hk2, vdotr, dd, q, heat, div, r2min, vk, ck, wh, sk, pk, rk, pq, &
+                dx1, dx2, dx3, dv1, dv2, dv3, u1, u2, u3, g1, g2, g3, a1, a2, a3, f1, f2, f3, rkj, mk, mj
+
+    ld = max_row(nloc, offsets)
+    allocate (jl(ld), dxl(ld, 3), r2l(ld), wkl(ld), wjl(ld), term(ld, 8), ink(ld), vol(ntot))
+    do l = 1, ntot
+      vol(l) = mass(l)/rho(l)
+    end do
+    do k = 1, nloc
+      hk = h(k)
+      hk2 = hk*hk
+      vk = vol(k)
+      pk = pres(k)
+      rk = rho(k)
+      sk = 0.25_dp*(eps*hk)**2
+      bk = bop(:, :, k)
+      ! 1. compaction: slot nn + 1 is written always and kept when j /= k and r < max(h_k, h_j)
+      nn = 0
+      do kk = offsets(k) + 1, offsets(k + 1)
+        j = indices(kk) + 1
+        dx(1) = pos(1, j) - pos(1, k)
+        dx(2) = pos(2, j) - pos(2, k)
+        dx(3) = pos(3, j) - pos(3, k)
+        r2 = 0.0_dp + dx(1)*dx(1) + dx(2)*dx(2) + dx(3)*dx(3)
+        hj = h(j)
+        jl(nn + 1) = j
+        dxl(nn + 1, :) = dx
+        r2l(nn + 1) = r2
+        ! r < max(h_k, h_j) is the general loop's .not. (r2 >= h_k^2 .and. r2 >= h_j^2) for finite h;
+        ! the self entry is the one j == k (integer arithmetic: no branch)
+        nn = nn + merge(1, 0, r2 < max(hk2, hj*hj))*min(1, abs(j - k))
+      end do
+      ! 2. weights: w_k always (as the general loop), w_j where k is in j's fit and h_j /= h_k;
+      ! not vectorised: gfortran would call glibc's 2-wide exp (libmvec), whose results differ
+      ! from the scalar exp's in the last bit, and which lanes get it depends on the row's length
+      !GCC$ novector
+      do l = 1, nn
+        j = jl(l)
+        hj = h(j)
+        wkl(l) = exp(-4.0_dp*r2l(l)/(hk*hk)) - wcut
+        wjl(l) = wkl(l)
+        if (hj /= hk .and. r2l(l) < hj*hj) wjl(l) = exp(-4.0_dp*r2l(l)/(hj*hj)) - wcut
+      end do
+      ! 3. the pair terms, scalar statements across the row (no inner loops, no calls):
+      ! term(:, 1:3) = A_kj (k side), 4 = G_kj.dv, 5 = A_kj.dv, 6:8 = A_jk (j side)
+      do l = 1, nn
+        j = jl(l)
+        hj = h(j)
+        r2 = r2l(l)
+        dx1 = dxl(l, 1)
+        dx2 = dxl(l, 2)
+        dx3 = dxl(l, 3)
+        dv1 = vel(1, j) - vel(1, k)
+        dv2 = vel(2, j) - vel(2, k)
+        dv3 = vel(3, j) - vel(3, k)
+        vdotr = 0.0_dp + dx1*dv1 + dx2*dv2 + dx3*dv3
+        ck = 0.5_dp*(cs(k) + cs(j))
+        ink(l) = r2 < hk*hk
+        ! the side masks as factors 1 or 0 (a merge would let gcc sink the deselected side's terms
+        ! into a branch, which stops the vectoriser; a term times 0 is +-0, which leaves the sums'
+        ! bits alone as the merge's +0 does: see the header)
+        mk = merge(1.0_dp, 0.0_dp, r2 < hk*hk)
+        mj = merge(1.0_dp, 0.0_dp, r2 < hj*hj)
+        ! k side: G_kj = (m_j w_k/h_k) B_k phi(dx/h_k)
+        u1 = dx1/hk
+        u2 = dx2/hk
+        u3 = dx3/hk
+        wh = mass(j)*wkl(l)/hk
+        g1 = wh*(bk(1, 1) + (0.0_dp + bk(2, 1)*u1 + bk(3, 1)*u2 + bk(4, 1)*u3))
+        g2 = wh*(bk(1, 2) + (0.0_dp + bk(2, 2)*u1 + bk(3, 2)*u2 + bk(4, 2)*u3))
+        g3 = wh*(bk(1, 3) + (0.0_dp + bk(2, 3)*u1 + bk(3, 3)*u2 + bk(4, 3)*u3))
+        dd = vdotr/(r2 + sk)
+        rkj = 0.5_dp*(rk + rho(j))
+        q = rkj*(-alpha*hk*ck*dd + beta*hk*hk*dd*dd)      ! evaluated always, then selected
+        q = merge(q, 0.0_dp, dd < 0.0_dp)
+        pq = (pk + 0.5_dp*q)*vk
+        a1 = pq*g1
+        a2 = pq*g2
+        a3 = pq*g3
+        term(l, 1) = mk*a1
+        term(l, 2) = mk*a2
+        term(l, 3) = mk*a3
+        term(l, 4) = mk*(0.0_dp + g1*dv1 + g2*dv2 + g3*dv3)
+        term(l, 5) = mk*(0.0_dp + a1*dv1 + a2*dv2 + a3*dv3)
+        ! j side: G_jk = (m_k w_j/h_j) B_j phi(-dx/h_j)
+        u1 = -dx1/hj
+        u2 = -dx2/hj
+        u3 = -dx3/hj
+        wh = mass(k)*wjl(l)/hj
+        g1 = wh*(bop(1, 1, j) + (0.0_dp + bop(2, 1, j)*u1 + bop(3, 1, j)*u2 + bop(4, 1, j)*u3))
+        g2 = wh*(bop(1, 2, j) + (0.0_dp + bop(2, 2, j)*u1 + bop(3, 2, j)*u2 + bop(4, 2, j)*u3))
+        g3 = wh*(bop(1, 3, j) + (0.0_dp + bop(2, 3, j)*u1 + bop(3, 3, j)*u2 + bop(4, 3, j)*u3))
+        dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
+        q = rkj*(-alpha*hj*ck*dd + beta*hj*hj*dd*dd)
+        q = merge(q, 0.0_dp, dd < 0.0_dp)
+        pq = (pres(j) + 0.5_dp*q)*vol(j)
+        term(l, 6) = mj*(pq*g1)
+        term(l, 7) = mj*(pq*g2)
+        term(l, 8) = mj*(pq*g3)
+      end do
+      ! 4. the sums, in row order
+      f1 = 0.0_dp
+      f2 = 0.0_dp
+      f3 = 0.0_dp
+      heat = 0.0_dp
+      div = 0.0_dp
+      r2min = huge(1.0_dp)
+      kmin = 0
+      nneigh(k) = 0
+      do l = 1, nn
+        f1 = f1 - term(l, 1)
+        f2 = f2 - term(l, 2)
+        f3 = f3 - term(l, 3)
+        div = div + term(l, 4)
+        heat = heat - term(l, 5)
+        f1 = f1 + term(l, 6)
+        f2 = f2 + term(l, 7)
+        f3 = f3 + term(l, 8)
+        if (ink(l) .and. r2l(l) > 0.0_dp) then
+          nneigh(k) = nneigh(k) + 1
+          if (r2l(l) < r2min) then
+            r2min = r2l(l)
+            kmin = jl(l)
+          end if
+        end if
+      end do
+      acc(1, k) = f1/mass(k)
+      acc(2, k) = f2/mass(k)
+      acc(3, k) = f3/mass(k)
+      divv(k) = div
+      drho(k) = -rk*div
+      de(k) = heat/mass(k)
+      if (kmin > 0) then
+        snn(k) = sqrt(r2min)
+        vrel(k) = sqrt(sum((vel(:, kmin) - vel(:, k))**2))
+      else
+        snn(k) = hk
+        vrel(k) = 0.0_dp
+      end if
+    end do
+  end subroutine cons_hydro_3d1
 
   !> Symmetric pair weight of the balance: s_kj = (V_k + V_j)/2 (exp(-4 r^2/H^2) - e^-4)/H for
   !> r < H = max(h_k, h_j) (every pair of the symmetric list), else 0; units of V_k G_kj.
