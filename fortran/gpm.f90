@@ -155,16 +155,72 @@ contains
       end select
       nn = nn + merge(1, 0, r2 < h2)
     end do
-    ! pass 2 over the kept rows: weights and basis
+    ! pass 2 over the kept rows: weights (scalar exp: gfortran would otherwise call glibc's
+    ! 2-wide exp, whose last bits differ from the scalar one's, on lanes that depend on nn)
+    !GCC$ novector
     do l = 1, nn
       w(l) = mass(jl(l))*(exp(-4.0_dp*r2l(l)/h2) - wcut)
-      do d = 1, ndim
-        u(d) = p(1 + d, l)*invh
-      end do
-      call basis_point(ndim, order, u, p(:, l))
-      wp(1:nb, l) = w(l)*p(1:nb, l)
     end do
+    ! pass 3: basis and weighted basis, written from registers (3-D orders 1 and 2 inline: the
+    ! general path's 16-byte reload of basis_point's 8-byte stores stalls store forwarding)
+    if (ndim == 3 .and. order == 1) then
+      do l = 1, nn
+        call basis_3d(1, p(2, l)*invh, p(3, l)*invh, p(4, l)*invh, w(l), p(:, l), wp(:, l))
+      end do
+    else if (ndim == 3 .and. order == 2) then
+      do l = 1, nn
+        call basis_3d(2, p(2, l)*invh, p(3, l)*invh, p(4, l)*invh, w(l), p(:, l), wp(:, l))
+      end do
+    else
+      do l = 1, nn
+        do d = 1, ndim
+          u(d) = p(1 + d, l)*invh
+        end do
+        call basis_point(ndim, order, u, p(:, l))
+        !GCC$ novector
+        do d = 1, nb
+          wp(d, l) = w(l)*p(d, l)
+        end do
+      end do
+    end if
   end subroutine gather
+
+  !> The 3-D basis of order 1 or 2 at u = (u1, u2, u3) (the terms and their order as in
+  !> basis_point, the same products) and the weighted basis wp = w phi, from registers.
+  pure subroutine basis_3d(order, u1, u2, u3, w, p, wp)
+    integer, intent(in) :: order
+    real(dp), intent(in) :: u1, u2, u3, w
+    real(dp), intent(out) :: p(nbx), wp(nbx)
+    real(dp) :: q
+
+    p(1) = 1.0_dp
+    p(2) = u1
+    p(3) = u2
+    p(4) = u3
+    wp(1) = w*1.0_dp
+    wp(2) = w*u1
+    wp(3) = w*u2
+    wp(4) = w*u3
+    if (order < 2) return
+    q = u1*u1
+    p(5) = q
+    wp(5) = w*q
+    q = u2*u2
+    p(6) = q
+    wp(6) = w*q
+    q = u3*u3
+    p(7) = q
+    wp(7) = w*q
+    q = u1*u2
+    p(8) = q
+    wp(8) = w*q
+    q = u1*u3
+    p(9) = q
+    wp(9) = w*q
+    q = u2*u3
+    p(10) = q
+    wp(10) = w*q
+  end subroutine basis_3d
 
   !> Moments and right-hand sides of one particle's fit as rank-1 updates over its packed
   !> neighbour rows, in row order:
