@@ -53,6 +53,15 @@ contains
     end select
   end function nbasis
 
+  !> x if keep, else +0: merge(x, 0.0_dp, keep) with the selection done on the bits, so that gcc
+  !> cannot sink the computation of x into a branch on keep (it does so for merge, and a branch
+  !> on the sign of a pair's velocity divergence is unpredictable).  Same value as the merge.
+  pure elemental real(dp) function select_or_zero(x, keep) result(y)
+    real(dp), intent(in) :: x
+    logical, intent(in) :: keep
+    y = transfer(iand(transfer(x, 0_i8), merge(-1_i8, 0_i8, keep)), 0.0_dp)
+  end function select_or_zero
+
   !> Longest CSR row (sizes the per-call work arrays).
   pure integer function max_row(nq, offsets) result(m)
     integer, intent(in) :: nq
@@ -552,7 +561,7 @@ contains
         ! q_ij of an approaching pair, else 0: evaluated always and selected (no branch on the
         ! sign of dd, which is unpredictable; the value is the same)
         qij = 0.5_dp*(rho(i) + rho(j))*(-alpha*hi*0.5_dp*(cs(i) + cs(j))*dd + beta*hi*hi*dd*dd)
-        df(2, k) = merge(qij, 0.0_dp, dd < 0.0_dp)
+        df(2, k) = select_or_zero(qij, dd < 0.0_dp)
         if (j /= i .and. r2l(k) > 0.0_dp) then
           nneigh(i) = nneigh(i) + 1
           if (r2l(k) < r2min) then
@@ -880,9 +889,9 @@ contains
   !> passes over one particle's row so that no pass has a call or an unpredictable branch:
   !>   1. branch-free compaction of the entries inside max(h_k, h_j) (the skin entries dropped),
   !>   2. the weights exp(-4 r^2/h^2) - wcut (the only calls; glibc's scalar exp),
-  !>   3. every pair's terms (G_kj, q_kj, A_kj and A_jk), each side selected with merge by
-  !>      r < h_k, r < h_j (a deselected term is +0, and x - (+0) = x, x + (+0) = x here because
-  !>      the sums start at +0 and so never become -0),
+  !>   3. every pair's terms (G_kj, q_kj, A_kj and A_jk), each side selected by r < h_k, r < h_j
+  !>      with select_or_zero (a deselected term is +0, and x - (+0) = x, x + (+0) = x here
+  !>      because the sums start at +0 and so never become -0),
   !>   4. the sums over the row in row order, as in the general loop.
   !> vol = m/rho per particle is the same division as the general loop's m_j/rho_j.
   subroutine cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, offsets, indices, alpha, &
@@ -901,7 +910,8 @@ contains
     real(dp), allocatable :: dxl(:, :), r2l(:), wkl(:), wjl(:), term(:, :), vol(:)
     logical, allocatable :: ink(:)
     real(dp) :: dx(3), bk(4, 3), r2, hk, hj, hk2, vdotr, dd, q, heat, div, r2min, vk, ck, wh, sk, pk, rk, pq, &
-                dx1, dx2, dx3, dv1, dv2, dv3, u1, u2, u3, g1, g2, g3, a1, a2, a3, f1, f2, f3, rkj, mk, mj
+                dx1, dx2, dx3, dv1, dv2, dv3, u1, u2, u3, g1, g2, g3, a1, a2, a3, f1, f2, f3, rkj
+    logical :: inj
 
     ld = max_row(nloc, offsets)
     allocate (jl(ld), dxl(ld, 3), r2l(ld), wkl(ld), wjl(ld), term(ld, 8), ink(ld), vol(ntot))
@@ -958,11 +968,7 @@ contains
         vdotr = 0.0_dp + dx1*dv1 + dx2*dv2 + dx3*dv3
         ck = 0.5_dp*(cs(k) + cs(j))
         ink(l) = r2 < hk*hk
-        ! the side masks as factors 1 or 0 (a merge would let gcc sink the deselected side's terms
-        ! into a branch, which stops the vectoriser; a term times 0 is +-0, which leaves the sums'
-        ! bits alone as the merge's +0 does: see the header)
-        mk = merge(1.0_dp, 0.0_dp, r2 < hk*hk)
-        mj = merge(1.0_dp, 0.0_dp, r2 < hj*hj)
+        inj = r2 < hj*hj
         ! k side: G_kj = (m_j w_k/h_k) B_k phi(dx/h_k)
         u1 = dx1/hk
         u2 = dx2/hk
@@ -974,16 +980,16 @@ contains
         dd = vdotr/(r2 + sk)
         rkj = 0.5_dp*(rk + rho(j))
         q = rkj*(-alpha*hk*ck*dd + beta*hk*hk*dd*dd)      ! evaluated always, then selected
-        q = merge(q, 0.0_dp, dd < 0.0_dp)
+        q = select_or_zero(q, dd < 0.0_dp)
         pq = (pk + 0.5_dp*q)*vk
         a1 = pq*g1
         a2 = pq*g2
         a3 = pq*g3
-        term(l, 1) = mk*a1
-        term(l, 2) = mk*a2
-        term(l, 3) = mk*a3
-        term(l, 4) = mk*(0.0_dp + g1*dv1 + g2*dv2 + g3*dv3)
-        term(l, 5) = mk*(0.0_dp + a1*dv1 + a2*dv2 + a3*dv3)
+        term(l, 1) = select_or_zero(a1, ink(l))
+        term(l, 2) = select_or_zero(a2, ink(l))
+        term(l, 3) = select_or_zero(a3, ink(l))
+        term(l, 4) = select_or_zero(0.0_dp + g1*dv1 + g2*dv2 + g3*dv3, ink(l))
+        term(l, 5) = select_or_zero(0.0_dp + a1*dv1 + a2*dv2 + a3*dv3, ink(l))
         ! j side: G_jk = (m_k w_j/h_j) B_j phi(-dx/h_j)
         u1 = -dx1/hj
         u2 = -dx2/hj
@@ -994,11 +1000,11 @@ contains
         g3 = wh*(bop(1, 3, j) + (0.0_dp + bop(2, 3, j)*u1 + bop(3, 3, j)*u2 + bop(4, 3, j)*u3))
         dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
         q = rkj*(-alpha*hj*ck*dd + beta*hj*hj*dd*dd)
-        q = merge(q, 0.0_dp, dd < 0.0_dp)
+        q = select_or_zero(q, dd < 0.0_dp)
         pq = (pres(j) + 0.5_dp*q)*vol(j)
-        term(l, 6) = mj*(pq*g1)
-        term(l, 7) = mj*(pq*g2)
-        term(l, 8) = mj*(pq*g3)
+        term(l, 6) = select_or_zero(pq*g1, inj)
+        term(l, 7) = select_or_zero(pq*g2, inj)
+        term(l, 8) = select_or_zero(pq*g3, inj)
       end do
       ! 4. the sums, in row order
       f1 = 0.0_dp
