@@ -92,3 +92,25 @@ def test_outputs_do_not_depend_on_the_batch(rng):
                  np.ascontiguousarray(idx[:off[nq]]), ALPHA, BETA, EPS, rc)
     for a, b in zip(full[:7], part[:7]):
         assert np.array_equal(a[..., :nq], b)
+
+
+@pytest.mark.parametrize("eps", [EPS, 0.0])
+@pytest.mark.parametrize("order", [1, 2])
+def test_fast_kernels_match_old_with_skin_and_ghosts(order, eps, rng):
+    """3-D (the specialised paths: the inline basis of gather, the conservative first-order pass
+    kernel) with lists of radius 1.3 h, as in a run with smoothing.skin = 0.3, so that the skin
+    entries are dropped by the compaction, and the last 300 particles ghosts (queried by nobody,
+    seen by all).  eps = 0 makes the self pair's D_ii = 0/0, which the selection must drop."""
+    pos, vel, mass, rho, pres, cs, h = state(rng, 3, order)
+    n, nloc = pos.shape[1], pos.shape[1] - 300
+    wc, rc = kernels.weight_cut("gaussian_c0"), kernels.RCOND_MIN
+    off, idx = brute_csr(pos, 1.3 * h, nloc)
+    args = (order, pos, vel, mass, rho, pres, cs, h, wc, off, idx, ALPHA, BETA, eps, rc)
+    close(hydro(*args), _k.gpm_hydro_ref_api(*args))
+    nb = kernels.nbasis(3, order)
+    offa, idxa = brute_csr(pos, 1.3 * h)
+    bop = _k.gpm_operators_api(order, pos, mass, h, wc, offa, idxa, rc, nb)
+    close(bop, _k.gpm_operators_ref_api(order, pos, mass, h, wc, offa, idxa, rc, nb))
+    sof, six = brute_csr(pos, 1.3 * h, nloc, mode="symmetric")
+    cargs = (order, pos, vel, mass, rho, pres, cs, h, wc, bop[0], sof, six, ALPHA, BETA, eps)
+    close(conservative(*cargs), _k.gpm_hydro_conservative_ref_api(*cargs))
