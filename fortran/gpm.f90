@@ -888,10 +888,16 @@ contains
   !> order for every sum, so the results are bit-identical to the general loop, restructured into
   !> passes over one particle's row so that no pass has a call or an unpredictable branch:
   !>   1. branch-free compaction of the entries inside max(h_k, h_j) (the skin entries dropped),
-  !>   2. the weights exp(-4 r^2/h^2) - wcut (the only calls; glibc's scalar exp),
-  !>   3. every pair's terms (G_kj, q_kj, A_kj and A_jk), each side selected by r < h_k, r < h_j
-  !>      with select_or_zero (a deselected term is +0, and x - (+0) = x, x + (+0) = x here
-  !>      because the sums start at +0 and so never become -0),
+  !>   2. the weights exp(-4 r^2/h^2) - wcut (the only calls; glibc's scalar exp), and the
+  !>      neighbours' data packed into contiguous arrays (the gathers through j),
+  !>   3. every pair's terms (G_kj, q_kj, A_kj and A_jk) from the packed arrays: no gather, call
+  !>      or branch, so gcc vectorises it (10 divisions per pair, 2 per SSE2 instruction).  Each
+  !>      side is multiplied by its mask, 1 if r < h_k (r < h_j) else 0: a deselected term is
+  !>      finite (r > 0 there), so it becomes +-0, and x - (+-0) = x, x + (+-0) = x for the sums,
+  !>      which start at +0 and so are never -0 (the general loop skips the term: same bits).
+  !>      q_kj = 0 for D_kj >= 0 comes from D_kj replaced by 0 (merge of two computed values,
+  !>      which gcc keeps branch-free): rho (-alpha h c 0 + beta h^2 0 0) = +0 for alpha, beta >= 0,
+  !>      the general loop's merge value; a NaN D (0/0: coincident particles, eps = 0) gives 0 too.
   !>   4. the sums over the row in row order, as in the general loop.
   !> vol = m/rho per particle is the same division as the general loop's m_j/rho_j.
   subroutine cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, offsets, indices, alpha, &
@@ -904,17 +910,19 @@ contains
     real(dp), intent(in) :: alpha, beta, eps
     real(dp), intent(out) :: acc(3, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
     integer(i4), intent(out) :: nneigh(nloc)
-    integer :: k, j, l, nn, ld, kmin
+    ! columns of the packed neighbour data nd(:, c): offset dx, r^2, h_j, m_j w_k, m_k w_j, dv,
+    ! dv.dx, the pair's mean sound speed and density, P_j V_j... (see pass 2), B_j
+    integer, parameter :: cdx = 1, cr2 = 4, chj = 5, cwk = 6, cwj = 7, cdv = 8, cvd = 11, cck = 12, crk = 13, &
+                          cpj = 14, cvj = 15, cbj = 16, ncol = 27
+    integer :: k, j, l, nn, ld, kmin, c, e
     integer(i8) :: kk
     integer, allocatable :: jl(:)
-    real(dp), allocatable :: dxl(:, :), r2l(:), wkl(:), wjl(:), term(:, :), vol(:)
-    logical, allocatable :: ink(:)
+    real(dp), allocatable :: nd(:, :), term(:, :), vol(:)
     real(dp) :: dx(3), bk(4, 3), r2, hk, hj, hk2, vdotr, dd, q, heat, div, r2min, vk, ck, wh, sk, pk, rk, pq, &
-                dx1, dx2, dx3, dv1, dv2, dv3, u1, u2, u3, g1, g2, g3, a1, a2, a3, f1, f2, f3, rkj
-    logical :: inj
+                dx1, dx2, dx3, dv1, dv2, dv3, u1, u2, u3, g1, g2, g3, a1, a2, a3, f1, f2, f3, rkj, wk, wj, mk, mj, mmk
 
     ld = max_row(nloc, offsets)
-    allocate (jl(ld), dxl(ld, 3), r2l(ld), wkl(ld), wjl(ld), term(ld, 8), ink(ld), vol(ntot))
+    allocate (jl(ld), nd(ld, ncol), term(ld, 8), vol(ntot))
     do l = 1, ntot
       vol(l) = mass(l)/rho(l)
     end do
@@ -924,6 +932,7 @@ contains
       vk = vol(k)
       pk = pres(k)
       rk = rho(k)
+      mmk = mass(k)
       sk = 0.25_dp*(eps*hk)**2
       bk = bop(:, :, k)
       ! 1. compaction: slot nn + 1 is written always and kept when j /= k and r < max(h_k, h_j)
@@ -936,75 +945,99 @@ contains
         r2 = 0.0_dp + dx(1)*dx(1) + dx(2)*dx(2) + dx(3)*dx(3)
         hj = h(j)
         jl(nn + 1) = j
-        dxl(nn + 1, :) = dx
-        r2l(nn + 1) = r2
+        nd(nn + 1, cdx) = dx(1)
+        nd(nn + 1, cdx + 1) = dx(2)
+        nd(nn + 1, cdx + 2) = dx(3)
+        nd(nn + 1, cr2) = r2
+        nd(nn + 1, chj) = hj
         ! r < max(h_k, h_j) is the general loop's .not. (r2 >= h_k^2 .and. r2 >= h_j^2) for finite h;
         ! the self entry is the one j == k (integer arithmetic: no branch)
         nn = nn + merge(1, 0, r2 < max(hk2, hj*hj))*min(1, abs(j - k))
       end do
-      ! 2. weights: w_k always (as the general loop), w_j where k is in j's fit and h_j /= h_k;
-      ! not vectorised: gfortran would call glibc's 2-wide exp (libmvec), whose results differ
-      ! from the scalar exp's in the last bit, and which lanes get it depends on the row's length
+      ! 2. weights, w_k always (as the general loop), w_j where k is in j's fit and h_j /= h_k,
+      ! and the packed neighbour data.  Not vectorised: gfortran would call glibc's 2-wide exp
+      ! (libmvec), whose results differ from the scalar exp's in the last bit, on lanes that
+      ! depend on the row's length
       !GCC$ novector
       do l = 1, nn
         j = jl(l)
-        hj = h(j)
-        wkl(l) = exp(-4.0_dp*r2l(l)/(hk*hk)) - wcut
-        wjl(l) = wkl(l)
-        if (hj /= hk .and. r2l(l) < hj*hj) wjl(l) = exp(-4.0_dp*r2l(l)/(hj*hj)) - wcut
-      end do
-      ! 3. the pair terms, scalar statements across the row (no inner loops, no calls):
-      ! term(:, 1:3) = A_kj (k side), 4 = G_kj.dv, 5 = A_kj.dv, 6:8 = A_jk (j side)
-      do l = 1, nn
-        j = jl(l)
-        hj = h(j)
-        r2 = r2l(l)
-        dx1 = dxl(l, 1)
-        dx2 = dxl(l, 2)
-        dx3 = dxl(l, 3)
+        hj = nd(l, chj)
+        r2 = nd(l, cr2)
+        wk = exp(-4.0_dp*r2/(hk*hk)) - wcut
+        wj = wk
+        if (hj /= hk .and. r2 < hj*hj) wj = exp(-4.0_dp*r2/(hj*hj)) - wcut
+        nd(l, cwk) = mass(j)*wk
+        nd(l, cwj) = mmk*wj
         dv1 = vel(1, j) - vel(1, k)
         dv2 = vel(2, j) - vel(2, k)
         dv3 = vel(3, j) - vel(3, k)
-        vdotr = 0.0_dp + dx1*dv1 + dx2*dv2 + dx3*dv3
-        ck = 0.5_dp*(cs(k) + cs(j))
-        ink(l) = r2 < hk*hk
-        inj = r2 < hj*hj
+        nd(l, cdv) = dv1
+        nd(l, cdv + 1) = dv2
+        nd(l, cdv + 2) = dv3
+        nd(l, cvd) = 0.0_dp + nd(l, cdx)*dv1 + nd(l, cdx + 1)*dv2 + nd(l, cdx + 2)*dv3
+        nd(l, cck) = 0.5_dp*(cs(k) + cs(j))
+        nd(l, crk) = 0.5_dp*(rk + rho(j))
+        nd(l, cpj) = pres(j)
+        nd(l, cvj) = vol(j)
+        do e = 1, 3
+          do c = 1, 4
+            nd(l, cbj + 4*(e - 1) + c - 1) = bop(c, e, j)
+          end do
+        end do
+      end do
+      ! 3. the pair terms from the packed data (vectorised): term(:, 1:3) = A_kj (k side),
+      ! 4 = G_kj.dv, 5 = A_kj.dv, 6:8 = A_jk (j side).  ivdep: each iteration writes term(l, :)
+      ! only (gcc cannot see that nd and term do not overlap and gives up on the alias checks)
+      !GCC$ ivdep
+      do l = 1, nn
+        hj = nd(l, chj)
+        r2 = nd(l, cr2)
+        dx1 = nd(l, cdx)
+        dx2 = nd(l, cdx + 1)
+        dx3 = nd(l, cdx + 2)
+        dv1 = nd(l, cdv)
+        dv2 = nd(l, cdv + 1)
+        dv3 = nd(l, cdv + 2)
+        vdotr = nd(l, cvd)
+        ck = nd(l, cck)
+        rkj = nd(l, crk)
+        mk = merge(1.0_dp, 0.0_dp, r2 < hk*hk)
+        mj = merge(1.0_dp, 0.0_dp, r2 < hj*hj)
         ! k side: G_kj = (m_j w_k/h_k) B_k phi(dx/h_k)
         u1 = dx1/hk
         u2 = dx2/hk
         u3 = dx3/hk
-        wh = mass(j)*wkl(l)/hk
+        wh = nd(l, cwk)/hk
         g1 = wh*(bk(1, 1) + (0.0_dp + bk(2, 1)*u1 + bk(3, 1)*u2 + bk(4, 1)*u3))
         g2 = wh*(bk(1, 2) + (0.0_dp + bk(2, 2)*u1 + bk(3, 2)*u2 + bk(4, 2)*u3))
         g3 = wh*(bk(1, 3) + (0.0_dp + bk(2, 3)*u1 + bk(3, 3)*u2 + bk(4, 3)*u3))
         dd = vdotr/(r2 + sk)
-        rkj = 0.5_dp*(rk + rho(j))
-        q = rkj*(-alpha*hk*ck*dd + beta*hk*hk*dd*dd)      ! evaluated always, then selected
-        q = select_or_zero(q, dd < 0.0_dp)
+        dd = merge(dd, 0.0_dp, dd < 0.0_dp)
+        q = rkj*(-alpha*hk*ck*dd + beta*hk*hk*dd*dd)
         pq = (pk + 0.5_dp*q)*vk
         a1 = pq*g1
         a2 = pq*g2
         a3 = pq*g3
-        term(l, 1) = select_or_zero(a1, ink(l))
-        term(l, 2) = select_or_zero(a2, ink(l))
-        term(l, 3) = select_or_zero(a3, ink(l))
-        term(l, 4) = select_or_zero(0.0_dp + g1*dv1 + g2*dv2 + g3*dv3, ink(l))
-        term(l, 5) = select_or_zero(0.0_dp + a1*dv1 + a2*dv2 + a3*dv3, ink(l))
+        term(l, 1) = mk*a1
+        term(l, 2) = mk*a2
+        term(l, 3) = mk*a3
+        term(l, 4) = mk*(0.0_dp + g1*dv1 + g2*dv2 + g3*dv3)
+        term(l, 5) = mk*(0.0_dp + a1*dv1 + a2*dv2 + a3*dv3)
         ! j side: G_jk = (m_k w_j/h_j) B_j phi(-dx/h_j)
         u1 = -dx1/hj
         u2 = -dx2/hj
         u3 = -dx3/hj
-        wh = mass(k)*wjl(l)/hj
-        g1 = wh*(bop(1, 1, j) + (0.0_dp + bop(2, 1, j)*u1 + bop(3, 1, j)*u2 + bop(4, 1, j)*u3))
-        g2 = wh*(bop(1, 2, j) + (0.0_dp + bop(2, 2, j)*u1 + bop(3, 2, j)*u2 + bop(4, 2, j)*u3))
-        g3 = wh*(bop(1, 3, j) + (0.0_dp + bop(2, 3, j)*u1 + bop(3, 3, j)*u2 + bop(4, 3, j)*u3))
+        wh = nd(l, cwj)/hj
+        g1 = wh*(nd(l, cbj) + (0.0_dp + nd(l, cbj + 1)*u1 + nd(l, cbj + 2)*u2 + nd(l, cbj + 3)*u3))
+        g2 = wh*(nd(l, cbj + 4) + (0.0_dp + nd(l, cbj + 5)*u1 + nd(l, cbj + 6)*u2 + nd(l, cbj + 7)*u3))
+        g3 = wh*(nd(l, cbj + 8) + (0.0_dp + nd(l, cbj + 9)*u1 + nd(l, cbj + 10)*u2 + nd(l, cbj + 11)*u3))
         dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
+        dd = merge(dd, 0.0_dp, dd < 0.0_dp)
         q = rkj*(-alpha*hj*ck*dd + beta*hj*hj*dd*dd)
-        q = select_or_zero(q, dd < 0.0_dp)
-        pq = (pres(j) + 0.5_dp*q)*vol(j)
-        term(l, 6) = select_or_zero(pq*g1, inj)
-        term(l, 7) = select_or_zero(pq*g2, inj)
-        term(l, 8) = select_or_zero(pq*g3, inj)
+        pq = (nd(l, cpj) + 0.5_dp*q)*nd(l, cvj)
+        term(l, 6) = mj*(pq*g1)
+        term(l, 7) = mj*(pq*g2)
+        term(l, 8) = mj*(pq*g3)
       end do
       ! 4. the sums, in row order
       f1 = 0.0_dp
@@ -1024,10 +1057,11 @@ contains
         f1 = f1 + term(l, 6)
         f2 = f2 + term(l, 7)
         f3 = f3 + term(l, 8)
-        if (ink(l) .and. r2l(l) > 0.0_dp) then
+        r2 = nd(l, cr2)
+        if (r2 < hk*hk .and. r2 > 0.0_dp) then
           nneigh(k) = nneigh(k) + 1
-          if (r2l(l) < r2min) then
-            r2min = r2l(l)
+          if (r2 < r2min) then
+            r2min = r2
             kmin = jl(l)
           end if
         end if
