@@ -137,7 +137,7 @@ contains
     real(dp), intent(out) :: r2l(ld), w(ld), p(nbx, ld), wp(nbx, ld)
     integer(i8) :: k
     integer :: j, d, l, nb
-    real(dp) :: dx(3), u(3), r2, h2, invh
+    real(dp) :: dx(3), u(3), r2, h2, invh, xi, yi, zi, dx1, dx2, dx3
 
     nb = nbasis(ndim, order)
     h2 = hi*hi
@@ -145,7 +145,25 @@ contains
     ! pass 1, branch-free compaction: every candidate is written to slot nn + 1, which is kept
     ! (nn advanced) only when r_ij < h_i; the offsets are kept in p(2:1+ndim, :) meanwhile
     nn = 0
-    do k = k0 + 1, k1
+    if (ndim == 3) then                  ! scalars: no round trip of dx through the stack
+      xi = pos(1, i)
+      yi = pos(2, i)
+      zi = pos(3, i)
+      do k = k0 + 1, k1
+        j = indices(k) + 1
+        dx1 = pos(1, j) - xi
+        dx2 = pos(2, j) - yi
+        dx3 = pos(3, j) - zi
+        r2 = 0.0_dp + dx1*dx1 + dx2*dx2 + dx3*dx3
+        jl(nn + 1) = j
+        r2l(nn + 1) = r2
+        p(2, nn + 1) = dx1
+        p(3, nn + 1) = dx2
+        p(4, nn + 1) = dx3
+        nn = nn + merge(1, 0, r2 < h2)
+      end do
+    end if
+    do k = k0 + 1, merge(k0, k1, ndim == 3)
       j = indices(k) + 1
       r2 = 0.0_dp
       do d = 1, ndim
