@@ -283,7 +283,11 @@ contains
 
     select case (nb)
     case (4)
-      call moments_4(nf, nn, ld, p, wp, ldf, df, m, r)
+      if (nf == 0 .or. nf == 5) then
+        call moments_4_fused(nf, nn, ld, p, wp, ldf, df, m, r)
+      else
+        call moments_4(nf, nn, ld, p, wp, ldf, df, m, r)
+      end if
     case (6)
       call moments_6(nf, nn, ld, p, wp, ldf, df, m, r)
     case (10)
@@ -292,6 +296,59 @@ contains
       call moments_nb(nb, nf, nn, ld, p, wp, ldf, df, m, r)
     end select
   end subroutine moments
+
+  !> moments_4 for nf = 0 (the operators) or 5 (the 3-D hydro fields P, q, v): every column of m
+  !> and r in one pass over the rows, each entry in its own accumulator (the same sum of the same
+  !> products in the same order as moments_4, so the same bits), so that one load of wp(:, k)
+  !> serves all columns and the 16 independent sums overlap instead of waiting on each other.
+  pure subroutine moments_4_fused(nf, nn, ld, p, wp, ldf, df, m, r)
+    integer, intent(in) :: nf, nn, ld, ldf
+    real(dp), intent(in) :: p(nbx, ld), wp(nbx, ld), df(ldf, *)
+    real(dp), intent(out) :: m(nbx, nbx), r(nbx, *)
+    integer :: k
+    real(dp) :: m1(4), m2(4), m3(2), m4(2), r1(4), r2(4), r3(4), r4(4), r5(4)
+
+    m1 = 0.0_dp
+    m2 = 0.0_dp
+    m3 = 0.0_dp
+    m4 = 0.0_dp
+    if (nf == 0) then
+      do k = 1, nn
+        m1 = m1 + wp(1:4, k)*p(1, k)
+        m2 = m2 + wp(1:4, k)*p(2, k)
+        m3 = m3 + wp(3:4, k)*p(3, k)
+        m4 = m4 + wp(3:4, k)*p(4, k)
+      end do
+    else
+      r1 = 0.0_dp
+      r2 = 0.0_dp
+      r3 = 0.0_dp
+      r4 = 0.0_dp
+      r5 = 0.0_dp
+      do k = 1, nn
+        m1 = m1 + wp(1:4, k)*p(1, k)
+        m2 = m2 + wp(1:4, k)*p(2, k)
+        m3 = m3 + wp(3:4, k)*p(3, k)
+        m4 = m4 + wp(3:4, k)*p(4, k)
+        r1 = r1 + wp(1:4, k)*df(1, k)
+        r2 = r2 + wp(1:4, k)*df(2, k)
+        r3 = r3 + wp(1:4, k)*df(3, k)
+        r4 = r4 + wp(1:4, k)*df(4, k)
+        r5 = r5 + wp(1:4, k)*df(5, k)
+      end do
+      r(1:4, 1) = r1
+      r(1:4, 2) = r2
+      r(1:4, 3) = r3
+      r(1:4, 4) = r4
+      r(1:4, 5) = r5
+    end if
+    m(1:4, 1) = m1
+    m(1:4, 2) = m2
+    m(1:2, 3) = 0.0_dp
+    m(3:4, 3) = m3
+    m(1:2, 4) = 0.0_dp
+    m(3:4, 4) = m4
+  end subroutine moments_4_fused
 
   !> moments_nb with the compile-time size nb = 4, one column at a time with the k loop
   !> innermost so that the column's accumulators stay in registers: columns 1..nb/2 in full,
