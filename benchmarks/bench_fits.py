@@ -87,9 +87,10 @@ class _RefKernels:
         return getattr(_k, name)
 
 
-def step_rates(order: int, k: int, side: int, repeats: int, form: str = "gradient") -> tuple[list, list]:
+def step_rates(order: int, k: int, side: int, repeats: int, form: str = "gradient", old=None) -> tuple[list, list]:
     """Wall time per kdk step (16 steps with their rebuilds, as `gpmtree bench`), old and new
-    kernels alternately on the same simulation (whose state advances: both see the same mix)."""
+    kernels alternately on the same simulation (whose state advances: both see the same mix);
+    old: the module whose kernels are the old ones (default: gpm_gpm_ref through _RefKernels)."""
     import gpmtree.kernels as kern
     from gpmtree.bench import _scene
     from gpmtree.driver import Simulation
@@ -98,7 +99,7 @@ def step_rates(order: int, k: int, side: int, repeats: int, form: str = "gradien
     t = {False: [], True: []}
     for _ in range(repeats):
         for ref in (True, False):
-            kern._k = _RefKernels() if ref else _k
+            kern._k = (old if old is not None else _RefKernels()) if ref else _k
             t0 = time.perf_counter()
             for _ in range(16):
                 sim.step(sim.timestep())
@@ -138,6 +139,7 @@ def main() -> None:
     ap.add_argument("--step", action="store_true",
                     help="also the whole kdk step of `gpmtree bench` (32^3 pseudo-random, wall time)")
     ap.add_argument("--parts", default="fit,hydro,operators,conservative")
+    ap.add_argument("--form", default="gradient", help="scheme.form of the --step runs")
     ap.add_argument("--baseline", default="",
                     help="path of another build's _kernels*.so: its gpm_gpm kernels are the 'old' ones")
     args = ap.parse_args()
@@ -179,10 +181,11 @@ def main() -> None:
     _time(calls, args, nloc, n, off, dg)
     if args.step:
         for order in map(int, args.orders.split(",")):
-            n_, t = step_rates(order, args.neighbours, 32, max(2, args.repeats // 2))
+            n_, t = step_rates(order, args.neighbours, 32, max(2, args.repeats // 2), args.form,
+                               load_baseline(args.baseline) if args.baseline else None)
             old, new = (n_ / float(np.median(t[r])) for r in (True, False))
             bo, bn = (n_ / float(np.min(t[r])) for r in (True, False))
-            print(f"3-D order {order} kdk step (wall, {n_} particles)  median old {old:.3g}/s new {new:.3g}/s "
+            print(f"3-D order {order} {args.form} kdk step (wall, {n_} particles)  median old {old:.3g}/s new {new:.3g}/s "
                   f"speed-up {new / old:.2f}; best old {bo:.3g}/s new {bn:.3g}/s speed-up {bn / bo:.2f}", flush=True)
 
 
