@@ -20,6 +20,9 @@ and the largest relative difference between the two kernels' outputs.
   OMP_NUM_THREADS=1 nice -n 10 python benchmarks/bench_fits.py [--side 30] [--repeats 7]
   ... --orders 1 --neighbours 113 --skin 0.3 --hvar 0.05 --parts operators,conservative  (the 3-D
       conservative Sod's kernels: order 1, 113 neighbours, skin 0.3, adaptive h)
+  ... --step --form conservative --neighbours 113 --step-side 24 --step-set smoothing.skin=0.3
+      --step-set scheme.weight=gaussian_c0  (its whole kdk step)
+  ... --baseline /path/to/old/_kernels.cpython-311-x86_64-linux-gnu.so  (old = another build)
 """
 
 from __future__ import annotations
@@ -87,7 +90,8 @@ class _RefKernels:
         return getattr(_k, name)
 
 
-def step_rates(order: int, k: int, side: int, repeats: int, form: str = "gradient", old=None) -> tuple[list, list]:
+def step_rates(order: int, k: int, side: int, repeats: int, form: str = "gradient", old=None,
+               extra: tuple = ()) -> tuple[list, list]:
     """Wall time per kdk step (16 steps with their rebuilds, as `gpmtree bench`), old and new
     kernels alternately on the same simulation (whose state advances: both see the same mix);
     old: the module whose kernels are the old ones (default: gpm_gpm_ref through _RefKernels)."""
@@ -95,7 +99,7 @@ def step_rates(order: int, k: int, side: int, repeats: int, form: str = "gradien
     from gpmtree.bench import _scene
     from gpmtree.driver import Simulation
 
-    sim = Simulation(_scene(3, "gpm", order, k, side, [f"scheme.form={form}"]))
+    sim = Simulation(_scene(3, "gpm", order, k, side, [f"scheme.form={form}", *extra]))
     t = {False: [], True: []}
     for _ in range(repeats):
         for ref in (True, False):
@@ -140,6 +144,9 @@ def main() -> None:
                     help="also the whole kdk step of `gpmtree bench` (32^3 pseudo-random, wall time)")
     ap.add_argument("--parts", default="fit,hydro,operators,conservative")
     ap.add_argument("--form", default="gradient", help="scheme.form of the --step runs")
+    ap.add_argument("--step-side", type=int, default=32, help="particles per side of the --step runs")
+    ap.add_argument("--step-set", action="append", default=[],
+                    help="scene override of the --step runs (repeatable), e.g. smoothing.skin=0.3")
     ap.add_argument("--baseline", default="",
                     help="path of another build's _kernels*.so: its gpm_gpm kernels are the 'old' ones")
     args = ap.parse_args()
@@ -181,11 +188,11 @@ def main() -> None:
     _time(calls, args, nloc, n, off, dg)
     if args.step:
         for order in map(int, args.orders.split(",")):
-            n_, t = step_rates(order, args.neighbours, 32, max(2, args.repeats // 2), args.form,
-                               load_baseline(args.baseline) if args.baseline else None)
+            n_, t = step_rates(order, args.neighbours, args.step_side, max(2, args.repeats // 2), args.form,
+                               load_baseline(args.baseline) if args.baseline else None, tuple(args.step_set))
             old, new = (n_ / float(np.median(t[r])) for r in (True, False))
             bo, bn = (n_ / float(np.min(t[r])) for r in (True, False))
-            print(f"3-D order {order} {args.form} kdk step (wall, {n_} particles)  median old {old:.3g}/s new {new:.3g}/s "
+            print(f"3-D order {order} {args.form} kdk step (wall, {n_} particles, {args.neighbours} nb)  median old {old:.3g}/s new {new:.3g}/s "
                   f"speed-up {new / old:.2f}; best old {bo:.3g}/s new {bn:.3g}/s speed-up {bn / bo:.2f}", flush=True)
 
 
