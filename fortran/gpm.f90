@@ -599,7 +599,7 @@ contains
     integer :: ld, i, j, nn, k, d, e, uo, nf, kmin, ib, nb1
     logical :: dissipate
     integer, allocatable :: jl(:)
-    real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :)
+    real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :), rsl(:), csl(:), vdl(:)
     real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum, lor, s, fq, dv, cv
     real(dp) :: g, b2
 
@@ -609,7 +609,7 @@ contains
     nb1 = ndim + 1       ! the squares' coefficients c_dd are nb1 + d (see basis_point)
     dissipate = order >= 2 .and. (nu > 0.0_dp .or. eta > 0.0_dp)
     ld = max_row(nloc, offsets)
-    allocate (jl(ld), w(ld), r2l(ld), df(ldf, ld), p(nbx, ld), wp(nbx, ld))
+    allocate (jl(ld), w(ld), r2l(ld), df(ldf, ld), p(nbx, ld), wp(nbx, ld), rsl(ld), csl(ld), vdl(ld))
     nfall = 0
     nfail = 0
     do i = 1, nloc
@@ -620,7 +620,40 @@ contains
       r2min = huge(1.0_dp)
       kmin = 0
       nneigh(i) = 0
-      do k = 1, nn
+      if (ndim == 3 .and. nbf == 0) then
+        ! 3-D hydrodynamics: the same values in three passes, so that the arithmetic (a division
+        ! per neighbour) is vectorised: the gathers through j; the viscous pressure, with D_ij
+        ! replaced by 0 for receding pairs (merge of two computed values, which gcc keeps
+        ! branch-free), which gives q = rho (-alpha h c 0 + beta h^2 0 0) = +0 for alpha, beta >= 0,
+        ! the general loop's value (and a NaN D, 0/0 for the self pair when eps = 0, gives 0 too);
+        ! the neighbour count and the nearest neighbour, in row order
+        do k = 1, nn
+          j = jl(k)
+          df(1, k) = pres(j) - pres(i)
+          df(3, k) = vel(1, j) - vel(1, i)
+          df(4, k) = vel(2, j) - vel(2, i)
+          df(5, k) = vel(3, j) - vel(3, i)
+          rsl(k) = rho(i) + rho(j)
+          csl(k) = cs(i) + cs(j)
+          vdl(k) = 0.0_dp + df(3, k)*p(2, k) + df(4, k)*p(3, k) + df(5, k)*p(4, k)
+        end do
+        do k = 1, nn                     ! contiguous arrays only: vectorised
+          dd = hi*vdl(k)/(r2l(k) + soft2)
+          dd = merge(dd, 0.0_dp, dd < 0.0_dp)
+          vdl(k) = 0.5_dp*rsl(k)*(-alpha*hi*0.5_dp*csl(k)*dd + beta*hi*hi*dd*dd)
+        end do
+        do k = 1, nn
+          df(2, k) = vdl(k)
+          if (jl(k) /= i .and. r2l(k) > 0.0_dp) then
+            nneigh(i) = nneigh(i) + 1
+            if (r2l(k) < r2min) then
+              r2min = r2l(k)
+              kmin = k
+            end if
+          end if
+        end do
+      end if
+      do k = 1, merge(0, nn, ndim == 3 .and. nbf == 0)
         j = jl(k)
         df(1, k) = pres(j) - pres(i)
         vdotr = 0.0_dp
