@@ -1,10 +1,12 @@
 """GPM fit kernels: the fast kernels of fortran/gpm.f90 (module gpm_gpm) against the pre-issue-13
-ones (module gpm_gpm_ref), in one process, interleaved, on the same particles (issue 13, target 2).
+ones (module gpm_gpm_ref), or with --baseline against another build's gpm_gpm (the previous commit's
+gpmtree/_kernels*.so copied aside: the fair test of one change), in one process, interleaved, on the
+same particles (issue 13, target 2).
 
 Set-up: a jittered lattice (each point displaced uniformly by up to +-0.4 dx per axis, seed 1) of
 side+2*pad points in 3-D; the local particles are the ~side^3 interior ones, whose spheres lie
 inside the cloud; h_i = (3 (k+1)/(4 pi))^(1/3) dx gives k neighbours inside h on average, and the
-lists are gathered with a 10 % skin (radius 1.1 h) as in a run.  For order 1 and 2 it times
+lists are gathered with a 10 % skin (radius 1.1 h; --skin) as in a run; --hvar spreads h.  For order 1 and 2 it times
   * fit: gpm_fit with ndim+2 fields (gather, moments, factor, back-substitution),
   * hydro: the whole gradient-form kernel gpm_hydro (what a step spends 89 % of its time in),
   * operators: gpm_operators (the conservative form's fit: moments, factor, B),
@@ -15,7 +17,8 @@ time is the least disturbed one; the DGEMM figure is its best of 5 likewise):
 particle-updates/s, GFlop/s counted from the matrix sizes (gpmtree.bench.fit_flops, the count of
 `gpmtree bench`: moments, Cholesky, solves for ndim+2 fields) and that as a % of this machine's
 one-core DGEMM (numpy 2000^3 matmul with one BLAS thread, measured in a subprocess at the start),
-and the largest relative difference between the two kernels' outputs.
+and the largest relative difference between the two kernels' outputs (and whether they are
+bit-identical).  --step times whole kdk steps of the `gpmtree bench` scene instead (wall time).
 
   OMP_NUM_THREADS=1 nice -n 10 python benchmarks/bench_fits.py [--side 30] [--repeats 7]
   ... --orders 1 --neighbours 113 --skin 0.3 --hvar 0.05 --parts operators,conservative  (the 3-D
