@@ -6,7 +6,8 @@ same particles (issue 13, target 2).
 Set-up: a jittered lattice (each point displaced uniformly by up to +-0.4 dx per axis, seed 1) of
 side+2*pad points in 3-D; the local particles are the ~side^3 interior ones, whose spheres lie
 inside the cloud; h_i = (3 (k+1)/(4 pi))^(1/3) dx gives k neighbours inside h on average, and the
-lists are gathered with a 10 % skin (radius 1.1 h; --skin) as in a run; --hvar spreads h.  For order 1 and 2 it times
+lists are gathered with a 10 % skin (radius 1.1 h; --skin) as in a run; --hvar spreads h.  For
+order 1 and 2 it times
   * fit: gpm_fit with ndim+2 fields (gather, moments, factor, back-substitution),
   * hydro: the whole gradient-form kernel gpm_hydro (what a step spends 89 % of its time in),
   * operators: gpm_operators (the conservative form's fit: moments, factor, B),
@@ -63,7 +64,8 @@ def particles(side: int, k: int, seed: int = 1, skin: float = 0.1, hvar: float =
     (1 + skin) h); hvar > 0 scales each h by a uniform factor in [1 - hvar, 1 + hvar] (seed 3), so
     that h_j differs from h_i as with adaptive h (the conservative form's second exp)."""
     h0 = (3.0 * (k + 1) / (4.0 * np.pi)) ** (1.0 / 3.0)
-    pad = max(3, int(np.ceil((1.0 + skin) * (1.0 + hvar) * h0 + 0.4)))   # the locals' lists lie inside
+    # pad wide enough that the locals' lists lie inside the cloud
+    pad = max(3, int(np.ceil((1.0 + skin) * (1.0 + hvar) * h0 + 0.4)))
     ns = side + 2 * pad
     g = (np.arange(ns) + 0.5)
     pos = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1)
@@ -140,7 +142,8 @@ def main() -> None:
     ap.add_argument("--side", type=int, default=30, help="interior particles per side (30: 2.7e4)")
     ap.add_argument("--neighbours", type=int, default=45)
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--skin", type=float, default=0.1, help="list radius (1 + skin) h (a run's smoothing.skin)")
+    ap.add_argument("--skin", type=float, default=0.1,
+                    help="list radius (1 + skin) h (a run's smoothing.skin)")
     ap.add_argument("--hvar", type=float, default=0.0, help="relative spread of h (0: uniform h)")
     ap.add_argument("--orders", default="1,2")
     ap.add_argument("--step", action="store_true",
