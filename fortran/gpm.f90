@@ -162,26 +162,25 @@ contains
         p(4, nn + 1) = dx3
         nn = nn + merge(1, 0, r2 < h2)
       end do
-    end if
-    do k = k0 + 1, merge(k0, k1, ndim == 3)
-      j = indices(k) + 1
-      r2 = 0.0_dp
-      do d = 1, ndim
-        dx(d) = pos(d, j) - pos(d, i)
-        r2 = r2 + dx(d)*dx(d)
+    else
+      do k = k0 + 1, k1
+        j = indices(k) + 1
+        r2 = 0.0_dp
+        do d = 1, ndim
+          dx(d) = pos(d, j) - pos(d, i)
+          r2 = r2 + dx(d)*dx(d)
+        end do
+        jl(nn + 1) = j
+        r2l(nn + 1) = r2
+        select case (ndim)               ! fixed lengths (see basis_point)
+        case (2)
+          p(2:3, nn + 1) = dx(1:2)
+        case default
+          p(2, nn + 1) = dx(1)
+        end select
+        nn = nn + merge(1, 0, r2 < h2)
       end do
-      jl(nn + 1) = j
-      r2l(nn + 1) = r2
-      select case (ndim)                 ! fixed lengths (see basis_point)
-      case (3)
-        p(2:4, nn + 1) = dx(1:3)
-      case (2)
-        p(2:3, nn + 1) = dx(1:2)
-      case default
-        p(2, nn + 1) = dx(1)
-      end select
-      nn = nn + merge(1, 0, r2 < h2)
-    end do
+    end if
     ! pass 2 over the kept rows: weights (scalar exp: gfortran would otherwise call glibc's
     ! 2-wide exp, whose last bits differ from the scalar one's, on lanes that depend on nn)
     !GCC$ novector
@@ -652,32 +651,33 @@ contains
             end if
           end if
         end do
-      end if
-      do k = 1, merge(0, nn, ndim == 3 .and. nbf == 0)
-        j = jl(k)
-        df(1, k) = pres(j) - pres(i)
-        vdotr = 0.0_dp
-        do d = 1, ndim
-          df(2 + d, k) = vel(d, j) - vel(d, i)
-          vdotr = vdotr + df(2 + d, k)*p(1 + d, k)
-        end do
-        ! (v_i - v_j).(x_i - x_j) = (v_j - v_i).(x_j - x_i) = h_i * sum(dv*u)
-        do d = 1, nbf
-          df(ib + d, k) = b(d, j) - b(d, i)
-        end do
-        dd = hi*vdotr/(r2l(k) + soft2)
-        ! q_ij of an approaching pair, else 0: evaluated always and selected (no branch on the
-        ! sign of dd, which is unpredictable; the value is the same)
-        qij = 0.5_dp*(rho(i) + rho(j))*(-alpha*hi*0.5_dp*(cs(i) + cs(j))*dd + beta*hi*hi*dd*dd)
-        df(2, k) = select_or_zero(qij, dd < 0.0_dp)
-        if (j /= i .and. r2l(k) > 0.0_dp) then
-          nneigh(i) = nneigh(i) + 1
-          if (r2l(k) < r2min) then
-            r2min = r2l(k)
-            kmin = k
+      else
+        do k = 1, nn
+          j = jl(k)
+          df(1, k) = pres(j) - pres(i)
+          vdotr = 0.0_dp
+          do d = 1, ndim
+            df(2 + d, k) = vel(d, j) - vel(d, i)
+            vdotr = vdotr + df(2 + d, k)*p(1 + d, k)
+          end do
+          ! (v_i - v_j).(x_i - x_j) = (v_j - v_i).(x_j - x_i) = h_i * sum(dv*u)
+          do d = 1, nbf
+            df(ib + d, k) = b(d, j) - b(d, i)
+          end do
+          dd = hi*vdotr/(r2l(k) + soft2)
+          ! q_ij of an approaching pair, else 0: evaluated always and selected (no branch on the
+          ! sign of dd, which is unpredictable; the value is the same)
+          qij = 0.5_dp*(rho(i) + rho(j))*(-alpha*hi*0.5_dp*(cs(i) + cs(j))*dd + beta*hi*hi*dd*dd)
+          df(2, k) = select_or_zero(qij, dd < 0.0_dp)
+          if (j /= i .and. r2l(k) > 0.0_dp) then
+            nneigh(i) = nneigh(i) + 1
+            if (r2l(k) < r2min) then
+              r2min = r2l(k)
+              kmin = k
+            end if
           end if
-        end if
-      end do
+        end do
+      end if
       call fit_particle(ndim, order, nn, ld, p, wp, nf, ldf, df, rcond_min, coef, uo, rc)
       if (uo < order) nfall = nfall + 1
       if (uo == 0) nfail = nfail + 1
