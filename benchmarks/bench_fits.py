@@ -27,6 +27,7 @@ bit-identical).  --step times whole kdk steps of the `gpmtree bench` scene inste
   ... --step --form conservative --neighbours 113 --step-side 24 --step-set smoothing.skin=0.3
       --step-set scheme.weight=gaussian_c0  (its whole kdk step)
   ... --baseline /path/to/old/_kernels.cpython-311-x86_64-linux-gnu.so  (old = another build)
+  ... --baseline OLD.so --check-steps 10 --step-side 16  (whole steps, old and new: same bits?)
 """
 
 from __future__ import annotations
@@ -131,6 +132,24 @@ def load_baseline(path: str):
     return mod
 
 
+def same_steps(old, order: int, k: int, side: int, steps: int, extra: tuple) -> bool:
+    """Step the same `gpmtree bench` scene with the old kernels (module old) and with this build's,
+    and compare positions, velocities, internal energies and times exactly."""
+    import gpmtree.kernels as kern
+    from gpmtree.bench import _scene
+    from gpmtree.driver import Simulation
+
+    states = []
+    for mod in (old, _k):
+        kern._k = mod
+        sim = Simulation(_scene(3, "gpm", order, k, side, list(extra)))
+        for _ in range(steps):
+            sim.step(sim.timestep())
+        states.append([np.array(sim.p.pos), np.array(sim.p.vel), np.array(sim.p.u), np.array(sim.t)])
+    kern._k = _k
+    return all(np.array_equal(a, b) for a, b in zip(*states))
+
+
 def reldiff(a, b) -> float:
     a, b = np.asarray(a, float), np.asarray(b, float)
     scale = np.max(np.abs(b)) if b.size else 1.0
@@ -153,6 +172,9 @@ def main() -> None:
     ap.add_argument("--step-side", type=int, default=32, help="particles per side of the --step runs")
     ap.add_argument("--step-set", action="append", default=[],
                     help="scene override of the --step runs (repeatable), e.g. smoothing.skin=0.3")
+    ap.add_argument("--check-steps", type=int, default=0,
+                    help="with --baseline: step the --step scene this many steps with either kernels "
+                         "and report whether the states are bit-identical")
     ap.add_argument("--baseline", default="",
                     help="path of another build's _kernels*.so: its gpm_gpm kernels are the 'old' ones")
     args = ap.parse_args()
@@ -192,6 +214,12 @@ def main() -> None:
         calls = _ref_calls(pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx, nloc, nob,
                            alpha, beta, eps, fields)
     _time(calls, args, nloc, n, off, dg)
+    if args.check_steps and args.baseline:
+        for order in map(int, args.orders.split(",")):
+            same = same_steps(load_baseline(args.baseline), order, args.neighbours, args.step_side,
+                              args.check_steps, (f"scheme.form={args.form}", *args.step_set))
+            print(f"3-D order {order} {args.form}: {args.check_steps} kdk steps "
+                  f"{'bit-identical' if same else 'DIFFER'} with the old kernels", flush=True)
     if args.step:
         for order in map(int, args.orders.split(",")):
             n_, t = step_rates(order, args.neighbours, args.step_side, max(2, args.repeats // 2), args.form,
