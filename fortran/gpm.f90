@@ -53,6 +53,15 @@ contains
     end select
   end function nbasis
 
+  !> x if keep, else +0: merge(x, 0.0_dp, keep) with the selection done on the bits, so that gcc
+  !> cannot sink the computation of x into a branch on keep (it does so for merge, and a branch
+  !> on the sign of a pair's velocity divergence is unpredictable).  Same value as the merge.
+  pure elemental real(dp) function select_or_zero(x, keep) result(y)
+    real(dp), intent(in) :: x
+    logical, intent(in) :: keep
+    y = transfer(iand(transfer(x, 0_i8), merge(-1_i8, 0_i8, keep)), 0.0_dp)
+  end function select_or_zero
+
   !> Longest CSR row (sizes the per-call work arrays).
   pure integer function max_row(nq, offsets) result(m)
     integer, intent(in) :: nq
@@ -128,7 +137,7 @@ contains
     real(dp), intent(out) :: r2l(ld), w(ld), p(nbx, ld), wp(nbx, ld)
     integer(i8) :: k
     integer :: j, d, l, nb
-    real(dp) :: dx(3), u(3), r2, h2, invh
+    real(dp) :: dx(3), u(3), r2, h2, invh, xi, yi, zi, dx1, dx2, dx3
 
     nb = nbasis(ndim, order)
     h2 = hi*hi
@@ -136,35 +145,108 @@ contains
     ! pass 1, branch-free compaction: every candidate is written to slot nn + 1, which is kept
     ! (nn advanced) only when r_ij < h_i; the offsets are kept in p(2:1+ndim, :) meanwhile
     nn = 0
-    do k = k0 + 1, k1
-      j = indices(k) + 1
-      r2 = 0.0_dp
-      do d = 1, ndim
-        dx(d) = pos(d, j) - pos(d, i)
-        r2 = r2 + dx(d)*dx(d)
+    if (ndim == 3) then                  ! scalars: no round trip of dx through the stack
+      xi = pos(1, i)
+      yi = pos(2, i)
+      zi = pos(3, i)
+      do k = k0 + 1, k1
+        j = indices(k) + 1
+        dx1 = pos(1, j) - xi
+        dx2 = pos(2, j) - yi
+        dx3 = pos(3, j) - zi
+        r2 = 0.0_dp + dx1*dx1 + dx2*dx2 + dx3*dx3
+        jl(nn + 1) = j
+        r2l(nn + 1) = r2
+        p(2, nn + 1) = dx1
+        p(3, nn + 1) = dx2
+        p(4, nn + 1) = dx3
+        nn = nn + merge(1, 0, r2 < h2)
       end do
-      jl(nn + 1) = j
-      r2l(nn + 1) = r2
-      select case (ndim)                 ! fixed lengths (see basis_point)
-      case (3)
-        p(2:4, nn + 1) = dx(1:3)
-      case (2)
-        p(2:3, nn + 1) = dx(1:2)
-      case default
-        p(2, nn + 1) = dx(1)
-      end select
-      nn = nn + merge(1, 0, r2 < h2)
-    end do
-    ! pass 2 over the kept rows: weights and basis
+    else
+      do k = k0 + 1, k1
+        j = indices(k) + 1
+        r2 = 0.0_dp
+        do d = 1, ndim
+          dx(d) = pos(d, j) - pos(d, i)
+          r2 = r2 + dx(d)*dx(d)
+        end do
+        jl(nn + 1) = j
+        r2l(nn + 1) = r2
+        select case (ndim)               ! fixed lengths (see basis_point)
+        case (2)
+          p(2:3, nn + 1) = dx(1:2)
+        case default
+          p(2, nn + 1) = dx(1)
+        end select
+        nn = nn + merge(1, 0, r2 < h2)
+      end do
+    end if
+    ! pass 2 over the kept rows: weights (scalar exp: gfortran would otherwise call glibc's
+    ! 2-wide exp, whose last bits differ from the scalar one's, on lanes that depend on nn)
+    !GCC$ novector
     do l = 1, nn
       w(l) = mass(jl(l))*(exp(-4.0_dp*r2l(l)/h2) - wcut)
-      do d = 1, ndim
-        u(d) = p(1 + d, l)*invh
-      end do
-      call basis_point(ndim, order, u, p(:, l))
-      wp(1:nb, l) = w(l)*p(1:nb, l)
     end do
+    ! pass 3: basis and weighted basis, written from registers (3-D orders 1 and 2 inline: the
+    ! general path's 16-byte reload of basis_point's 8-byte stores stalls store forwarding)
+    if (ndim == 3 .and. order == 1) then
+      do l = 1, nn
+        call basis_3d(1, p(2, l)*invh, p(3, l)*invh, p(4, l)*invh, w(l), p(:, l), wp(:, l))
+      end do
+    else if (ndim == 3 .and. order == 2) then
+      do l = 1, nn
+        call basis_3d(2, p(2, l)*invh, p(3, l)*invh, p(4, l)*invh, w(l), p(:, l), wp(:, l))
+      end do
+    else
+      do l = 1, nn
+        do d = 1, ndim
+          u(d) = p(1 + d, l)*invh
+        end do
+        call basis_point(ndim, order, u, p(:, l))
+        !GCC$ novector
+        do d = 1, nb
+          wp(d, l) = w(l)*p(d, l)
+        end do
+      end do
+    end if
   end subroutine gather
+
+  !> The 3-D basis of order 1 or 2 at u = (u1, u2, u3) (the terms and their order as in
+  !> basis_point, the same products) and the weighted basis wp = w phi, from registers.
+  pure subroutine basis_3d(order, u1, u2, u3, w, p, wp)
+    integer, intent(in) :: order
+    real(dp), intent(in) :: u1, u2, u3, w
+    real(dp), intent(out) :: p(nbx), wp(nbx)
+    real(dp) :: q
+
+    p(1) = 1.0_dp
+    p(2) = u1
+    p(3) = u2
+    p(4) = u3
+    wp(1) = w*1.0_dp
+    wp(2) = w*u1
+    wp(3) = w*u2
+    wp(4) = w*u3
+    if (order < 2) return
+    q = u1*u1
+    p(5) = q
+    wp(5) = w*q
+    q = u2*u2
+    p(6) = q
+    wp(6) = w*q
+    q = u3*u3
+    p(7) = q
+    wp(7) = w*q
+    q = u1*u2
+    p(8) = q
+    wp(8) = w*q
+    q = u1*u3
+    p(9) = q
+    wp(9) = w*q
+    q = u2*u3
+    p(10) = q
+    wp(10) = w*q
+  end subroutine basis_3d
 
   !> Moments and right-hand sides of one particle's fit as rank-1 updates over its packed
   !> neighbour rows, in row order:
@@ -200,7 +282,11 @@ contains
 
     select case (nb)
     case (4)
-      call moments_4(nf, nn, ld, p, wp, ldf, df, m, r)
+      if (nf == 0 .or. nf == 5) then
+        call moments_4_fused(nf, nn, ld, p, wp, ldf, df, m, r)
+      else
+        call moments_4(nf, nn, ld, p, wp, ldf, df, m, r)
+      end if
     case (6)
       call moments_6(nf, nn, ld, p, wp, ldf, df, m, r)
     case (10)
@@ -209,6 +295,59 @@ contains
       call moments_nb(nb, nf, nn, ld, p, wp, ldf, df, m, r)
     end select
   end subroutine moments
+
+  !> moments_4 for nf = 0 (the operators) or 5 (the 3-D hydro fields P, q, v): every column of m
+  !> and r in one pass over the rows, each entry in its own accumulator (the same sum of the same
+  !> products in the same order as moments_4, so the same bits), so that one load of wp(:, k)
+  !> serves all columns and the 16 independent sums overlap instead of waiting on each other.
+  pure subroutine moments_4_fused(nf, nn, ld, p, wp, ldf, df, m, r)
+    integer, intent(in) :: nf, nn, ld, ldf
+    real(dp), intent(in) :: p(nbx, ld), wp(nbx, ld), df(ldf, *)
+    real(dp), intent(out) :: m(nbx, nbx), r(nbx, *)
+    integer :: k
+    real(dp) :: m1(4), m2(4), m3(2), m4(2), r1(4), r2(4), r3(4), r4(4), r5(4)
+
+    m1 = 0.0_dp
+    m2 = 0.0_dp
+    m3 = 0.0_dp
+    m4 = 0.0_dp
+    if (nf == 0) then
+      do k = 1, nn
+        m1 = m1 + wp(1:4, k)*p(1, k)
+        m2 = m2 + wp(1:4, k)*p(2, k)
+        m3 = m3 + wp(3:4, k)*p(3, k)
+        m4 = m4 + wp(3:4, k)*p(4, k)
+      end do
+    else
+      r1 = 0.0_dp
+      r2 = 0.0_dp
+      r3 = 0.0_dp
+      r4 = 0.0_dp
+      r5 = 0.0_dp
+      do k = 1, nn
+        m1 = m1 + wp(1:4, k)*p(1, k)
+        m2 = m2 + wp(1:4, k)*p(2, k)
+        m3 = m3 + wp(3:4, k)*p(3, k)
+        m4 = m4 + wp(3:4, k)*p(4, k)
+        r1 = r1 + wp(1:4, k)*df(1, k)
+        r2 = r2 + wp(1:4, k)*df(2, k)
+        r3 = r3 + wp(1:4, k)*df(3, k)
+        r4 = r4 + wp(1:4, k)*df(4, k)
+        r5 = r5 + wp(1:4, k)*df(5, k)
+      end do
+      r(1:4, 1) = r1
+      r(1:4, 2) = r2
+      r(1:4, 3) = r3
+      r(1:4, 4) = r4
+      r(1:4, 5) = r5
+    end if
+    m(1:4, 1) = m1
+    m(1:4, 2) = m2
+    m(1:2, 3) = 0.0_dp
+    m(3:4, 3) = m3
+    m(1:2, 4) = 0.0_dp
+    m(3:4, 4) = m4
+  end subroutine moments_4_fused
 
   !> moments_nb with the compile-time size nb = 4, one column at a time with the k loop
   !> innermost so that the column's accumulators stay in registers: columns 1..nb/2 in full,
@@ -459,7 +598,7 @@ contains
     integer :: ld, i, j, nn, k, d, e, uo, nf, kmin, ib, nb1
     logical :: dissipate
     integer, allocatable :: jl(:)
-    real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :)
+    real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :), rsl(:), csl(:), vdl(:)
     real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum, lor, s, fq, dv, cv
     real(dp) :: g, b2
 
@@ -469,7 +608,7 @@ contains
     nb1 = ndim + 1       ! the squares' coefficients c_dd are nb1 + d (see basis_point)
     dissipate = order >= 2 .and. (nu > 0.0_dp .or. eta > 0.0_dp)
     ld = max_row(nloc, offsets)
-    allocate (jl(ld), w(ld), r2l(ld), df(ldf, ld), p(nbx, ld), wp(nbx, ld))
+    allocate (jl(ld), w(ld), r2l(ld), df(ldf, ld), p(nbx, ld), wp(nbx, ld), rsl(ld), csl(ld), vdl(ld))
     nfall = 0
     nfail = 0
     do i = 1, nloc
@@ -480,31 +619,65 @@ contains
       r2min = huge(1.0_dp)
       kmin = 0
       nneigh(i) = 0
-      do k = 1, nn
-        j = jl(k)
-        df(1, k) = pres(j) - pres(i)
-        vdotr = 0.0_dp
-        do d = 1, ndim
-          df(2 + d, k) = vel(d, j) - vel(d, i)
-          vdotr = vdotr + df(2 + d, k)*p(1 + d, k)
+      if (ndim == 3 .and. nbf == 0) then
+        ! 3-D hydrodynamics: the same values in three passes, so that the arithmetic (a division
+        ! per neighbour) is vectorised: the gathers through j; the viscous pressure, with D_ij
+        ! replaced by 0 for receding pairs (merge of two computed values, which gcc keeps
+        ! branch-free), which gives q = rho (-alpha h c 0 + beta h^2 0 0) = +0 for alpha, beta >= 0,
+        ! the general loop's value (and a NaN D, 0/0 for the self pair when eps = 0, gives 0 too);
+        ! the neighbour count and the nearest neighbour, in row order
+        do k = 1, nn
+          j = jl(k)
+          df(1, k) = pres(j) - pres(i)
+          df(3, k) = vel(1, j) - vel(1, i)
+          df(4, k) = vel(2, j) - vel(2, i)
+          df(5, k) = vel(3, j) - vel(3, i)
+          rsl(k) = rho(i) + rho(j)
+          csl(k) = cs(i) + cs(j)
+          vdl(k) = 0.0_dp + df(3, k)*p(2, k) + df(4, k)*p(3, k) + df(5, k)*p(4, k)
         end do
-        ! (v_i - v_j).(x_i - x_j) = (v_j - v_i).(x_j - x_i) = h_i * sum(dv*u)
-        do d = 1, nbf
-          df(ib + d, k) = b(d, j) - b(d, i)
+        do k = 1, nn                     ! contiguous arrays only: vectorised
+          dd = hi*vdl(k)/(r2l(k) + soft2)
+          dd = merge(dd, 0.0_dp, dd < 0.0_dp)
+          vdl(k) = 0.5_dp*rsl(k)*(-alpha*hi*0.5_dp*csl(k)*dd + beta*hi*hi*dd*dd)
         end do
-        dd = hi*vdotr/(r2l(k) + soft2)
-        ! q_ij of an approaching pair, else 0: evaluated always and selected (no branch on the
-        ! sign of dd, which is unpredictable; the value is the same)
-        qij = 0.5_dp*(rho(i) + rho(j))*(-alpha*hi*0.5_dp*(cs(i) + cs(j))*dd + beta*hi*hi*dd*dd)
-        df(2, k) = merge(qij, 0.0_dp, dd < 0.0_dp)
-        if (j /= i .and. r2l(k) > 0.0_dp) then
-          nneigh(i) = nneigh(i) + 1
-          if (r2l(k) < r2min) then
-            r2min = r2l(k)
-            kmin = k
+        do k = 1, nn
+          df(2, k) = vdl(k)
+          if (jl(k) /= i .and. r2l(k) > 0.0_dp) then
+            nneigh(i) = nneigh(i) + 1
+            if (r2l(k) < r2min) then
+              r2min = r2l(k)
+              kmin = k
+            end if
           end if
-        end if
-      end do
+        end do
+      else
+        do k = 1, nn
+          j = jl(k)
+          df(1, k) = pres(j) - pres(i)
+          vdotr = 0.0_dp
+          do d = 1, ndim
+            df(2 + d, k) = vel(d, j) - vel(d, i)
+            vdotr = vdotr + df(2 + d, k)*p(1 + d, k)
+          end do
+          ! (v_i - v_j).(x_i - x_j) = (v_j - v_i).(x_j - x_i) = h_i * sum(dv*u)
+          do d = 1, nbf
+            df(ib + d, k) = b(d, j) - b(d, i)
+          end do
+          dd = hi*vdotr/(r2l(k) + soft2)
+          ! q_ij of an approaching pair, else 0: evaluated always and selected (no branch on the
+          ! sign of dd, which is unpredictable; the value is the same)
+          qij = 0.5_dp*(rho(i) + rho(j))*(-alpha*hi*0.5_dp*(cs(i) + cs(j))*dd + beta*hi*hi*dd*dd)
+          df(2, k) = select_or_zero(qij, dd < 0.0_dp)
+          if (j /= i .and. r2l(k) > 0.0_dp) then
+            nneigh(i) = nneigh(i) + 1
+            if (r2l(k) < r2min) then
+              r2min = r2l(k)
+              kmin = k
+            end if
+          end if
+        end do
+      end if
       call fit_particle(ndim, order, nn, ld, p, wp, nf, ldf, df, rcond_min, coef, uo, rc)
       if (uo < order) nfall = nfall + 1
       if (uo == 0) nfail = nfail + 1
@@ -706,6 +879,12 @@ contains
 
     if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro_conservative: nbf must be 0 or ndim"
     if (nlam /= 0 .and. nlam /= ndim) error stop "gpm_hydro_conservative: nlam must be 0 or ndim"
+    if (ndim == 3 .and. nbo == 4 .and. nbf == 0 .and. nlam == 0) then   ! the common case, same bits
+      call cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, offsets, indices, alpha, beta, &
+                          eps, acc, drho, de, divv, snn, vrel, nneigh)
+      divb = 0.0_dp
+      return
+    end if
     bk = 0.0_dp
     do k = 1, nloc
       hk = h(k)
@@ -811,6 +990,205 @@ contains
       end if
     end do
   end subroutine gpm_hydro_conservative
+
+  !> gpm_hydro_conservative for the common case 3-D, first order (nbo = 4), hydrodynamics
+  !> (nbf = 0), plain pair vectors (nlam = 0): the same operations on the same values in the same
+  !> order for every sum, so the results are bit-identical to the general loop, restructured into
+  !> passes over one particle's row so that no pass has a call or an unpredictable branch:
+  !>   1. branch-free compaction of the entries inside max(h_k, h_j) (the skin entries dropped),
+  !>   2. the weights exp(-4 r^2/h^2) - wcut (the only calls; glibc's scalar exp), and the
+  !>      neighbours' data packed into contiguous arrays (the gathers through j),
+  !>   3. every pair's terms (G_kj, q_kj, A_kj and A_jk) from the packed arrays: no gather, call
+  !>      or branch, so gcc vectorises it (10 divisions per pair, 2 per SSE2 instruction).  Each
+  !>      side is multiplied by its mask, 1 if r < h_k (r < h_j) else 0: a deselected term is
+  !>      finite (r > 0 there), so it becomes +-0, and x - (+-0) = x, x + (+-0) = x for the sums,
+  !>      which start at +0 and so are never -0 (the general loop skips the term: same bits).
+  !>      q_kj = 0 for D_kj >= 0 comes from D_kj replaced by 0 (merge of two computed values,
+  !>      which gcc keeps branch-free): rho (-alpha h c 0 + beta h^2 0 0) = +0 for alpha, beta >= 0,
+  !>      the general loop's merge value; a NaN D (0/0: coincident particles, eps = 0) gives 0 too.
+  !>   4. the sums over the row in row order, as in the general loop.
+  !> vol = m/rho per particle is the same division as the general loop's m_j/rho_j.
+  subroutine cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, offsets, indices, alpha, &
+                            beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
+    integer, intent(in) :: ntot, nloc
+    real(dp), intent(in) :: pos(3, ntot), vel(3, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
+    real(dp), intent(in) :: wcut, bop(4, 3, ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(*)
+    real(dp), intent(in) :: alpha, beta, eps
+    real(dp), intent(out) :: acc(3, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
+    integer(i4), intent(out) :: nneigh(nloc)
+    ! columns of the packed neighbour data nd(:, c): offset dx, r^2, h_j, m_j w_k, m_k w_j, dv,
+    ! dv.dx, the pair's mean sound speed and density, P_j V_j... (see pass 2), B_j
+    integer, parameter :: cdx = 1, cr2 = 4, chj = 5, cwk = 6, cwj = 7, cdv = 8, cvd = 11, cck = 12, crk = 13, &
+                          cpj = 14, cvj = 15, cbj = 16, ncol = 27
+    integer :: k, j, l, nn, ld, kmin, c, e
+    integer(i8) :: kk
+    integer, allocatable :: jl(:)
+    real(dp), allocatable :: nd(:, :), term(:, :), vol(:)
+    real(dp) :: dx(3), bk(4, 3), r2, hk, hj, hk2, vdotr, dd, q, heat, div, r2min, vk, ck, wh, sk, pk, rk, pq, &
+                dx1, dx2, dx3, dv1, dv2, dv3, u1, u2, u3, g1, g2, g3, a1, a2, a3, f1, f2, f3, rkj, wk, wj, mk, mj, mmk
+
+    ld = max_row(nloc, offsets)
+    allocate (jl(ld), nd(ld, ncol), term(ld, 8), vol(ntot))
+    do l = 1, ntot
+      vol(l) = mass(l)/rho(l)
+    end do
+    do k = 1, nloc
+      hk = h(k)
+      hk2 = hk*hk
+      vk = vol(k)
+      pk = pres(k)
+      rk = rho(k)
+      mmk = mass(k)
+      sk = 0.25_dp*(eps*hk)**2
+      bk = bop(:, :, k)
+      ! 1. compaction: slot nn + 1 is written always and kept when j /= k and r < max(h_k, h_j)
+      nn = 0
+      do kk = offsets(k) + 1, offsets(k + 1)
+        j = indices(kk) + 1
+        dx(1) = pos(1, j) - pos(1, k)
+        dx(2) = pos(2, j) - pos(2, k)
+        dx(3) = pos(3, j) - pos(3, k)
+        r2 = 0.0_dp + dx(1)*dx(1) + dx(2)*dx(2) + dx(3)*dx(3)
+        hj = h(j)
+        jl(nn + 1) = j
+        nd(nn + 1, cdx) = dx(1)
+        nd(nn + 1, cdx + 1) = dx(2)
+        nd(nn + 1, cdx + 2) = dx(3)
+        nd(nn + 1, cr2) = r2
+        nd(nn + 1, chj) = hj
+        ! r < max(h_k, h_j) is the general loop's .not. (r2 >= h_k^2 .and. r2 >= h_j^2) for finite h;
+        ! the self entry is the one j == k (integer arithmetic: no branch)
+        nn = nn + merge(1, 0, r2 < max(hk2, hj*hj))*min(1, abs(j - k))
+      end do
+      ! 2. weights, w_k always (as the general loop), w_j where k is in j's fit and h_j /= h_k,
+      ! and the packed neighbour data.  Not vectorised: gfortran would call glibc's 2-wide exp
+      ! (libmvec), whose results differ from the scalar exp's in the last bit, on lanes that
+      ! depend on the row's length
+      !GCC$ novector
+      do l = 1, nn
+        j = jl(l)
+        hj = nd(l, chj)
+        r2 = nd(l, cr2)
+        wk = exp(-4.0_dp*r2/(hk*hk)) - wcut
+        wj = wk
+        if (hj /= hk .and. r2 < hj*hj) wj = exp(-4.0_dp*r2/(hj*hj)) - wcut
+        nd(l, cwk) = mass(j)*wk
+        nd(l, cwj) = mmk*wj
+        dv1 = vel(1, j) - vel(1, k)
+        dv2 = vel(2, j) - vel(2, k)
+        dv3 = vel(3, j) - vel(3, k)
+        nd(l, cdv) = dv1
+        nd(l, cdv + 1) = dv2
+        nd(l, cdv + 2) = dv3
+        nd(l, cvd) = 0.0_dp + nd(l, cdx)*dv1 + nd(l, cdx + 1)*dv2 + nd(l, cdx + 2)*dv3
+        nd(l, cck) = 0.5_dp*(cs(k) + cs(j))
+        nd(l, crk) = 0.5_dp*(rk + rho(j))
+        nd(l, cpj) = pres(j)
+        nd(l, cvj) = vol(j)
+        do e = 1, 3
+          do c = 1, 4
+            nd(l, cbj + 4*(e - 1) + c - 1) = bop(c, e, j)
+          end do
+        end do
+      end do
+      ! 3. the pair terms from the packed data (vectorised): term(:, 1:3) = A_kj (k side),
+      ! 4 = G_kj.dv, 5 = A_kj.dv, 6:8 = A_jk (j side).  ivdep: each iteration writes term(l, :)
+      ! only (gcc cannot see that nd and term do not overlap and gives up on the alias checks)
+      !GCC$ ivdep
+      do l = 1, nn
+        hj = nd(l, chj)
+        r2 = nd(l, cr2)
+        dx1 = nd(l, cdx)
+        dx2 = nd(l, cdx + 1)
+        dx3 = nd(l, cdx + 2)
+        dv1 = nd(l, cdv)
+        dv2 = nd(l, cdv + 1)
+        dv3 = nd(l, cdv + 2)
+        vdotr = nd(l, cvd)
+        ck = nd(l, cck)
+        rkj = nd(l, crk)
+        mk = merge(1.0_dp, 0.0_dp, r2 < hk*hk)
+        mj = merge(1.0_dp, 0.0_dp, r2 < hj*hj)
+        ! k side: G_kj = (m_j w_k/h_k) B_k phi(dx/h_k)
+        u1 = dx1/hk
+        u2 = dx2/hk
+        u3 = dx3/hk
+        wh = nd(l, cwk)/hk
+        g1 = wh*(bk(1, 1) + (0.0_dp + bk(2, 1)*u1 + bk(3, 1)*u2 + bk(4, 1)*u3))
+        g2 = wh*(bk(1, 2) + (0.0_dp + bk(2, 2)*u1 + bk(3, 2)*u2 + bk(4, 2)*u3))
+        g3 = wh*(bk(1, 3) + (0.0_dp + bk(2, 3)*u1 + bk(3, 3)*u2 + bk(4, 3)*u3))
+        dd = vdotr/(r2 + sk)
+        dd = merge(dd, 0.0_dp, dd < 0.0_dp)
+        q = rkj*(-alpha*hk*ck*dd + beta*hk*hk*dd*dd)
+        pq = (pk + 0.5_dp*q)*vk
+        a1 = pq*g1
+        a2 = pq*g2
+        a3 = pq*g3
+        term(l, 1) = mk*a1
+        term(l, 2) = mk*a2
+        term(l, 3) = mk*a3
+        term(l, 4) = mk*(0.0_dp + g1*dv1 + g2*dv2 + g3*dv3)
+        term(l, 5) = mk*(0.0_dp + a1*dv1 + a2*dv2 + a3*dv3)
+        ! j side: G_jk = (m_k w_j/h_j) B_j phi(-dx/h_j)
+        u1 = -dx1/hj
+        u2 = -dx2/hj
+        u3 = -dx3/hj
+        wh = nd(l, cwj)/hj
+        g1 = wh*(nd(l, cbj) + (0.0_dp + nd(l, cbj + 1)*u1 + nd(l, cbj + 2)*u2 + nd(l, cbj + 3)*u3))
+        g2 = wh*(nd(l, cbj + 4) + (0.0_dp + nd(l, cbj + 5)*u1 + nd(l, cbj + 6)*u2 + nd(l, cbj + 7)*u3))
+        g3 = wh*(nd(l, cbj + 8) + (0.0_dp + nd(l, cbj + 9)*u1 + nd(l, cbj + 10)*u2 + nd(l, cbj + 11)*u3))
+        dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
+        dd = merge(dd, 0.0_dp, dd < 0.0_dp)
+        q = rkj*(-alpha*hj*ck*dd + beta*hj*hj*dd*dd)
+        pq = (nd(l, cpj) + 0.5_dp*q)*nd(l, cvj)
+        term(l, 6) = mj*(pq*g1)
+        term(l, 7) = mj*(pq*g2)
+        term(l, 8) = mj*(pq*g3)
+      end do
+      ! 4. the sums, in row order
+      f1 = 0.0_dp
+      f2 = 0.0_dp
+      f3 = 0.0_dp
+      heat = 0.0_dp
+      div = 0.0_dp
+      r2min = huge(1.0_dp)
+      kmin = 0
+      nneigh(k) = 0
+      do l = 1, nn
+        f1 = f1 - term(l, 1)
+        f2 = f2 - term(l, 2)
+        f3 = f3 - term(l, 3)
+        div = div + term(l, 4)
+        heat = heat - term(l, 5)
+        f1 = f1 + term(l, 6)
+        f2 = f2 + term(l, 7)
+        f3 = f3 + term(l, 8)
+        r2 = nd(l, cr2)
+        if (r2 < hk*hk .and. r2 > 0.0_dp) then
+          nneigh(k) = nneigh(k) + 1
+          if (r2 < r2min) then
+            r2min = r2
+            kmin = jl(l)
+          end if
+        end if
+      end do
+      acc(1, k) = f1/mass(k)
+      acc(2, k) = f2/mass(k)
+      acc(3, k) = f3/mass(k)
+      divv(k) = div
+      drho(k) = -rk*div
+      de(k) = heat/mass(k)
+      if (kmin > 0) then
+        snn(k) = sqrt(r2min)
+        vrel(k) = sqrt(sum((vel(:, kmin) - vel(:, k))**2))
+      else
+        snn(k) = hk
+        vrel(k) = 0.0_dp
+      end if
+    end do
+  end subroutine cons_hydro_3d1
 
   !> Symmetric pair weight of the balance: s_kj = (V_k + V_j)/2 (exp(-4 r^2/H^2) - e^-4)/H for
   !> r < H = max(h_k, h_j) (every pair of the symmetric list), else 0; units of V_k G_kj.
