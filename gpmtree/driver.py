@@ -42,7 +42,8 @@ from gpmtree.io.checkpoint import index_path, load_checkpoint, prune, write_chec
 from gpmtree.io.snapshot import read_snapshot, snapshot_filename, write_snapshot
 from gpmtree.kernels import HydroRates
 from gpmtree.log import get_logger
-from gpmtree.neighbours import NeighbourList, build_neighbour_list, smoothing_for_count, smoothing_from_lists
+from gpmtree.neighbours import (NeighbourList, build_neighbour_list, drift_bounds, smoothing_for_count,
+                                smoothing_from_lists)
 from gpmtree.parallel import Comm, get_comm
 from gpmtree.parallel.domain import Domain
 from gpmtree.parallel.reduce import exact_sum
@@ -303,8 +304,8 @@ class Simulation:
             return False
         p, k = self.p, int(sm["neighbours"])
         flag = np.abs(p.nneigh - k) > sm["tolerance"] * k
-        dmax = self.comm.allreduce_max(self.nl.max_displacement(p))
-        rows, h, cnt = smoothing_from_lists(p, self.nl, k, flag, dmax)
+        d, _ = drift_bounds(p, self.comm, 0.0)
+        rows, h, cnt = smoothing_from_lists(p, self.nl, k, flag, d)
         p.h[rows] = h
         p.nneigh[rows] = cnt
         done = int(self.comm.allreduce_sum(float(rows.size)))
@@ -389,13 +390,10 @@ class Simulation:
         """Advance by dt, and the time line by ``ticks`` (default: dt in whole ticks)."""
         tm = self.scene["time"]
         c = self.counters
-        # |dx| <= dt (|v| + dt |a| / 2), over all ranks: a symmetric list also holds pairs inside
-        # a ghost's sphere, and the decision to rebuild is collective
-        n = self.p.nloc
-        vmax = float(np.sqrt(np.max(np.sum(self.p.vel[:, :n] ** 2, axis=0), initial=0.0)))
-        amax = float(np.sqrt(np.max(np.sum(self.p.acc**2, axis=0), initial=0.0)))
-        margin = self.comm.allreduce_max(dt * (vmax + 0.5 * dt * amax))
-        rebuilt = c.steps > 0 and (c.steps % tm["rebuild_every"] == 0 or not self._lists_valid(margin))
+        # the displacements since the build and the coming step's, relative to the centres of
+        # their boxes, over all ranks (gpmtree.neighbours: a symmetric list also holds pairs
+        # inside a ghost's sphere, and the decision to rebuild is collective)
+        rebuilt = c.steps > 0 and (c.steps % tm["rebuild_every"] == 0 or not self._lists_valid(dt))
         if rebuilt:
             self.rebuild()
         # ---- physics acting between steps (issue 12: divergence cleaning at rebuilds)
@@ -409,11 +407,12 @@ class Simulation:
         c.steps += 1
         self.rs.ti += self.rs.timeline.ticks(dt) if ticks is None else int(ticks)
 
-    def _lists_valid(self, margin: float) -> bool:
-        """The neighbour lists stay exact on every rank (one reduction): each particle's sphere,
-        grown by twice the largest displacement anywhere plus the margin, fits its search radius."""
-        dmax = self.comm.allreduce_max(self.nl.max_displacement(self.p))
-        ok = self.nl.valid(self.p, margin, dmax)
+    def _lists_valid(self, dt: float) -> bool:
+        """The neighbour lists stay exact on every rank through the coming step (three
+        reductions): each particle's sphere, grown by twice the relative displacement bound
+        plus the margin (gpmtree.neighbours.drift_bounds), fits its search radius."""
+        d, margin = drift_bounds(self.p, self.comm, dt)
+        ok = self.nl.valid(self.p, margin, d)
         return self.comm.allreduce_max(0.0 if ok else 1.0) == 0.0
 
     # ---------------------------------------------------------------- guards

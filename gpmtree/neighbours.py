@@ -11,10 +11,12 @@ beyond h, so every right-hand side is the same sum of the same terms in the same
 any storage order and any number of ranks, and for any list extent (a skin, or the wider list
 of a restart): runs are bit-identical across rank counts and restarts.
 
-Validity check (sufficient): every pair's separation changed by at most 2 d_max, d_max the
-largest displacement of any particle since the build (ghosts move with their sources), so the
-list holds while h_i + 2 (d_max + margin) <= R_i for every particle, margin covering the motion
-within the coming step.  The build's positions and radii are store fields (``list_pos0``,
+Validity check (sufficient): for any vector u, every pair's separation changed by at most
+2 max_k |dx_k - u| (dx_k the displacement of particle k since the build; ghosts move with their
+sources), so the list holds while h_i + 2 (d + margin) <= R_i for every particle, with d that
+maximum for u the centre of the displacements' bounding box over all ranks (at most the largest
+displacement, u = 0; half of it when the gas moves one way, as behind a shock) and the margin
+covering the coming step's motion relative to the centre of the velocities' box.  The build's positions and radii are store fields (``list_pos0``,
 ``list_radius``), so they travel with the particles and into checkpoints.
 """
 
@@ -51,6 +53,32 @@ class NeighbourList:
         passes the one over all ranks and reduces the verdict)."""
         dmax = self.max_displacement(p) if dmax is None else dmax
         return bool(np.all(p.h[: p.nloc] + 2.0 * (dmax + margin) <= p.list_radius))
+
+
+def drift_bounds(p: Particles, comm, dt: float) -> tuple[float, float]:
+    """(d, margin) of the validity check, over all ranks (two reductions, exact): d =
+    max_k |dx_k - u| with u the centre of the bounding box of the displacements dx_k since the
+    build, and margin = dt (max_k |v_k - w| + dt |a|_max / 2) with w the centre of the
+    velocities' box (the coming step's relative motion; dt = 0: none)."""
+    n = p.nloc
+    dx = p.pos[:, :n] - p.list_pos0
+    v = p.vel[:, :n]
+    nd = p.ndim
+    if n:
+        loc = np.concatenate([dx.max(axis=1), -dx.min(axis=1), v.max(axis=1), -v.min(axis=1)])
+    else:
+        loc = np.full(4 * nd, -np.inf)
+    box = comm.allreduce_max_array(loc)
+    u = 0.5 * (box[:nd] - box[nd:2 * nd])
+    w = 0.5 * (box[2 * nd:3 * nd] - box[3 * nd:])
+    if n:
+        rel = [np.sqrt(np.max(np.sum((dx - u[:, None]) ** 2, axis=0))),
+               np.sqrt(np.max(np.sum((v - w[:, None]) ** 2, axis=0))),
+               np.sqrt(np.max(np.sum(p.acc ** 2, axis=0)))]
+    else:
+        rel = [0.0, 0.0, 0.0]
+    d, s, amax = comm.allreduce_max_array(np.asarray(rel))
+    return float(d), float(dt * (s + 0.5 * dt * amax))
 
 
 def row_order(p: Particles) -> np.ndarray:
@@ -102,8 +130,8 @@ def smoothing_from_lists(p: Particles, nl: NeighbourList, k: int, flag: np.ndarr
                          dmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """h_i for the flagged local particles from their current list rows, where the rows are
     complete: a list holds every particle that was within R_i (``list_radius``) at its build,
-    and separations have changed by at most 2 dmax since, so every particle now closer than
-    R_i - 2 dmax is in the row.  Where the (k+1)-th nearest other particle of the row lies
+    and separations have changed by at most 2 dmax since (dmax: the d of :func:`drift_bounds`,
+    or the largest displacement), so every particle now closer than R_i - 2 dmax is in the row.  Where the (k+1)-th nearest other particle of the row lies
     closer than that, the k-th and (k+1)-th distances are those of all particles, and h_i
     follows by the rule of :func:`smoothing_for_count` (the same squared distances, summed in
     the same order, so the same bits); the count inside the new h comes with it.

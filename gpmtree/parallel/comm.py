@@ -61,6 +61,17 @@ class Comm:
 
         return float(self.mpi.allreduce(x, op=MPI.MAX))
 
+    def allreduce_max_array(self, x: np.ndarray) -> np.ndarray:
+        """Elementwise maximum over ranks of a float64 array (exact: no rounding)."""
+        a = np.ascontiguousarray(x, dtype=np.float64)
+        if self.mpi is None:
+            return a.copy()
+        from mpi4py import MPI
+
+        out = np.empty_like(a)
+        self.mpi.Allreduce(a, out, op=MPI.MAX)
+        return out
+
     def allreduce_sum(self, x):
         """Sum over ranks of a float or a float64 array (returned as the same kind)."""
         if self.mpi is None:
