@@ -61,40 +61,33 @@ class Comm:
 
         return float(self.mpi.allreduce(x, op=MPI.MAX))
 
-    def allreduce_max_array(self, x: np.ndarray) -> np.ndarray:
-        """Elementwise maximum over ranks of a float64 array (exact: no rounding)."""
-        a = np.ascontiguousarray(x, dtype=np.float64)
+    def _allreduce_array(self, a: np.ndarray, op: str) -> np.ndarray:
+        """Elementwise reduction over ranks of a contiguous array (MPI's ``op`` by name)."""
         if self.mpi is None:
             return a.copy()
         from mpi4py import MPI
 
         out = np.empty_like(a)
-        self.mpi.Allreduce(a, out, op=MPI.MAX)
+        self.mpi.Allreduce(a, out, op=getattr(MPI, op))
         return out
+
+    def allreduce_max_array(self, x: np.ndarray) -> np.ndarray:
+        """Elementwise maximum over ranks of a float64 array (exact: no rounding)."""
+        return self._allreduce_array(np.ascontiguousarray(x, dtype=np.float64), "MAX")
 
     def allreduce_sum(self, x):
         """Sum over ranks of a float or a float64 array (returned as the same kind)."""
         if self.mpi is None:
             return x
-        from mpi4py import MPI
-
         if np.isscalar(x):
+            from mpi4py import MPI
+
             return float(self.mpi.allreduce(float(x), op=MPI.SUM))
-        a = np.ascontiguousarray(x, dtype=np.float64)
-        out = np.empty_like(a)
-        self.mpi.Allreduce(a, out, op=MPI.SUM)
-        return out
+        return self._allreduce_array(np.ascontiguousarray(x, dtype=np.float64), "SUM")
 
     def allreduce_sum_int(self, a: np.ndarray) -> np.ndarray:
         """Exact sum over ranks of an int64 array (integer addition: order-independent)."""
-        a = np.ascontiguousarray(a, dtype=np.int64)
-        if self.mpi is None:
-            return a.copy()
-        from mpi4py import MPI
-
-        out = np.empty_like(a)
-        self.mpi.Allreduce(a, out, op=MPI.SUM)
-        return out
+        return self._allreduce_array(np.ascontiguousarray(a, dtype=np.int64), "SUM")
 
     def bcast(self, obj: Any, root: int = 0) -> Any:
         """A small Python object from root to every rank (pickled; not for particle data)."""
