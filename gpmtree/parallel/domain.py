@@ -110,8 +110,12 @@ class Domain:
         keys, perm = morton_keys(np.asfortranarray(pos), lo=self.origin, width=self.width)
         return keys, perm.astype(np.intp)
 
-    def splitters(self, keys: np.ndarray, cost: np.ndarray) -> np.ndarray:
-        """size-1 keys cutting the curve into equal-cost ranges (keys sorted, cost aligned)."""
+    def splitters(self, keys: np.ndarray, cost: np.ndarray, probes: int = 63) -> np.ndarray:
+        """size-1 keys cutting the curve into equal-cost ranges (keys sorted, cost aligned): for
+        each target cost, the smallest key k whose cost below k (over all ranks) reaches it.
+        A search with ``probes`` keys per splitter and round, each round one reduction, the
+        interval shrinking ``probes + 1``-fold (11 rounds for 64-bit keys instead of the 64 of a
+        bisection: fewer synchronisations); the result is the bisection's (the same minimum)."""
         t0 = time.perf_counter()
         comm, size = self.comm, self.comm.size
         cum = np.concatenate([[0.0], np.cumsum(cost, dtype=np.float64)])
@@ -119,14 +123,21 @@ class Domain:
         target = total * np.arange(1, size) / size
         lo = np.full(size - 1, 0, dtype=np.int64)
         hi = np.full(size - 1, np.iinfo(np.int64).max, dtype=np.int64)
-        for _ in range(64):
-            mid = lo + (hi - lo) // 2
-            below = comm.allreduce_sum(cum[np.searchsorted(keys, mid, side="left")])
-            move = below < target
-            lo = np.where(move, mid + 1, lo)
-            hi = np.where(move, hi, mid)
-            if np.all(lo >= hi):
-                break
+        frac = np.arange(1, probes + 1, dtype=np.int64)
+        while np.any(lo < hi):
+            # probes lo + (hi - lo) i / (probes + 1), i = 1..probes, in exact integer arithmetic
+            span = hi - lo
+            step = span // (probes + 1)
+            rest = span % (probes + 1)
+            pk = lo[:, None] + step[:, None] * frac[None, :] + (rest[:, None] * frac[None, :]) // (probes + 1)
+            below = comm.allreduce_sum(cum[np.searchsorted(keys, pk.ravel(), side="left")]).reshape(pk.shape)
+            ok = below >= target[:, None]          # monotone in the probe index
+            first = np.where(ok.any(axis=1), np.argmax(ok, axis=1), probes)
+            rows = np.arange(size - 1)
+            new_hi = np.where(first < probes, pk[rows, np.minimum(first, probes - 1)], hi)
+            new_lo = np.where(first > 0, pk[rows, np.maximum(first - 1, 0)] + 1, lo)
+            done = lo >= hi
+            lo, hi = np.where(done, lo, new_lo), np.where(done, hi, new_hi)
         self.wall["splitters"] += time.perf_counter() - t0
         return hi
 

@@ -80,3 +80,27 @@ def test_halo_box_test_equals_every_point_against_every_box(chunk, rng):
         for b in range(nb):
             want |= np.all((x >= lo[:, b:b + 1]) & (x <= hi[:, b:b + 1]), axis=0)
         assert np.array_equal(_in_any_box(x, lo, hi, chunk=chunk), want)
+
+
+@pytest.mark.parametrize("ranks", [2, 3, 5])
+def test_splitters_cut_the_curve_at_the_smallest_key_reaching_each_target(ranks, rng):
+    """The probe search of Domain.splitters returns, for each target cost k/ranks of the total,
+    the smallest key whose cost below it reaches the target (what a bisection finds), checked
+    by brute force over the keys themselves (that minimum is 0 or one of the keys plus one)."""
+    from types import SimpleNamespace
+
+    for probes in (1, 7, 63):
+        keys = np.sort(rng.integers(0, 2**62, 500)).astype(np.int64)
+        keys[100:110] = keys[100]                       # repeated keys (coincident particles)
+        cost = rng.integers(1, 300, keys.size).astype(np.float64)
+        comm = SimpleNamespace(size=ranks, allreduce_sum=lambda x: x)
+        dom = SimpleNamespace(comm=comm, wall={"splitters": 0.0})
+        got = Domain.splitters(dom, keys, cost, probes=probes)
+        cum = np.concatenate([[0.0], np.cumsum(cost)])
+        for r, target in enumerate(cum[-1] * np.arange(1, ranks) / ranks):
+            # cost below k is cum[#keys < k]; the smallest k reaching the target is a key's
+            # successor boundary: k = key_j + 1 for the first j with cum[j + 1] >= target, or 0
+            j = int(np.argmax(cum[1:] >= target))
+            want = 0 if cum[0] >= target else int(keys[j]) + 1
+            # (keys below want sum to cum[j + 1] >= target; any smaller k leaves key_j out)
+            assert got[r] == want, (probes, r, got[r], want)
