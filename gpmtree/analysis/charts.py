@@ -114,7 +114,8 @@ def sod_ladder(quick: bool) -> list[dict]:
 #: 3-D Sod rungs of runs/hydro/sod_3d_fast.toml (issue "Time to accuracy"): lattice spacing, particles
 #: across the tube's fixed 0.035 cross-section; the tube is [-L, L) with L the measured half-length
 #: 0.5 rounded up to whole planes plus the 12-plane boundary layer
-SOD3D_RUNGS = {"quick": [(0.007, 5)], "full": [(0.007, 5), (0.005, 7), (0.0035, 10), (0.0025, 14)]}
+SOD3D_RUNGS = {"quick": [(0.007, 5)],
+               "full": [(0.007, 5), (0.005, 7), (0.0035, 10), (0.0025, 14), (0.0021875, 16)]}
 
 
 def sod3d_overrides(spacing: float, across: int) -> list[str]:
