@@ -74,7 +74,7 @@ module gpm_tree
   implicit none
   private
   public :: morton_bits, bounding_cube, morton_keys, radix_sort_keys, morton_sort
-  public :: tree_build, tree_bottom_up, tree_rmax, tree_neighbours, tree_kth_distances
+  public :: tree_build, tree_bottom_up, tree_rmax, tree_neighbours, tree_kth_distances, rows_kth_smoothing
 
   integer(i4), parameter, public :: MODE_GATHER = 0_i4, MODE_SYMMETRIC = 1_i4
   integer(i4), parameter :: CHUNK = 64        !< block length of the candidate box tests
@@ -1225,5 +1225,68 @@ contains
       end do
     end do
   end subroutine tree_kth_distances
+
+  !> Smoothing lengths from CSR neighbour rows (gpmtree.neighbours.smoothing_from_lists): for
+  !> each listed row i = rows(q) (0-based local index) the squared distances to its entries
+  !> j /= i, d2 = ((x_j(1) - x_i(1))**2 + (x_j(2) - x_i(2))**2) + (x_j(3) - x_i(3))**2 (the
+  !> tree's expression and order), the k-th and (k+1)-th smallest by selection, dk and dk1 their
+  !> roots, and h(q) by the rule of smoothing_for_count: dk (1 + 1e-6) where dk1 - dk <= 1e-9 dk
+  !> (a tied shell, enclosed whole), else (dk + dk1)/2; cnt(q) the entries with d2 < h**2.
+  !> A row with fewer than k + 1 others gets dk1 = huge (the caller refuses it).
+  subroutine rows_kth_smoothing(ndim, ntot, nloc, nq, k, rows, pos, offsets, indices, dk1, h, cnt)
+    integer(i4), intent(in) :: ndim, ntot, nloc, nq, k
+    integer(i4), intent(in) :: rows(nq)
+    real(dp), intent(in) :: pos(ndim, ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(*)
+    real(dp), intent(out) :: dk1(nq), h(nq)
+    integer(i4), intent(out) :: cnt(nq)
+    real(dp), allocatable :: v(:), w(:)
+    real(dp) :: x(3), d2, dk, rsel, hh
+    integer(i8) :: e, nb, m
+    integer(i4) :: q, i, j
+    m = 0
+    do q = 1, nq
+      i = rows(q) + 1
+      m = max(m, offsets(i + 1) - offsets(i))
+    end do
+    allocate (v(max(m, 1_i8)), w(max(m, 1_i8)))
+    do q = 1, nq
+      i = rows(q) + 1
+      x = 0.0_dp
+      x(1:ndim) = pos(:, i)
+      nb = 0
+      do e = offsets(i) + 1, offsets(i + 1)
+        j = indices(e) + 1
+        if (j == i) cycle
+        select case (ndim)
+        case (1)
+          d2 = (pos(1, j) - x(1))**2
+        case (2)
+          d2 = (pos(1, j) - x(1))**2 + (pos(2, j) - x(2))**2
+        case default
+          d2 = ((pos(1, j) - x(1))**2 + (pos(2, j) - x(2))**2) + (pos(3, j) - x(3))**2
+        end select
+        nb = nb + 1
+        v(nb) = d2
+      end do
+      if (nb < k + 1) then
+        dk1(q) = huge(1.0_dp)
+        h(q) = huge(1.0_dp)
+        cnt(q) = 0
+        cycle
+      end if
+      call select_kth(nb, v(1:nb), int(k + 1, i8), w(1:nb), rsel)
+      dk1(q) = sqrt(rsel)
+      dk = sqrt(maxval(v(1:k)))
+      if (dk1(q) - dk <= 1.0e-9_dp*dk) then
+        hh = dk*(1.0_dp + 1.0e-6_dp)
+      else
+        hh = 0.5_dp*(dk + dk1(q))
+      end if
+      h(q) = hh
+      cnt(q) = int(count(v(1:nb) < hh*hh), i4)
+    end do
+  end subroutine rows_kth_smoothing
 
 end module gpm_tree

@@ -28,7 +28,7 @@ import numpy as np
 
 from gpmtree.parallel.domain import image_code
 from gpmtree.particles import Particles
-from gpmtree.tree import SearchBuffers, Tree, build_tree, kth_distances, neighbours
+from gpmtree.tree import SearchBuffers, Tree, build_tree, kth_distances, neighbours, rows_kth_smoothing
 
 
 @dataclass
@@ -127,7 +127,7 @@ def smoothing_for_count(p: Particles, k: int) -> np.ndarray:
 
 
 def smoothing_from_lists(p: Particles, nl: NeighbourList, k: int, flag: np.ndarray,
-                         dmax: float, chunk: int = 4096) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                         dmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """h_i for the flagged local particles from their current list rows, where the rows are
     complete: a list holds every particle that was within R_i (``list_radius``) at its build,
     and separations have changed by at most 2 dmax since (dmax: the d of :func:`drift_bounds`,
@@ -135,42 +135,13 @@ def smoothing_from_lists(p: Particles, nl: NeighbourList, k: int, flag: np.ndarr
     Where the (k+1)-th nearest other particle of the row lies closer than that, the k-th and
     (k+1)-th distances are those of all particles, and h_i follows by the rule of
     :func:`smoothing_for_count` (the same squared distances, summed in the same order, so the
-    same bits); the count inside the new h comes with it.
+    same bits; gpmtree.tree.rows_kth_smoothing, a selection per row); the count inside the
+    new h comes with it.
 
     Returns (rows, h, count) for the resolved flagged particles (local indices); the others
-    need the tree search.  Costs one pass over the flagged rows (no halo, no tree): the rows,
-    ``chunk`` at a time, padded into a matrix whose k-th and (k+1)-th order statistics per row
-    come from one partial sort."""
-    rows_all = np.nonzero(flag)[0]
-    off, pos = nl.offsets, p.pos
-    got_rows, got_h, got_cnt = [], [], []
-    for c0 in range(0, rows_all.size, chunk):
-        rows = rows_all[c0:c0 + chunk]
-        start, lens = off[rows], off[rows + 1] - off[rows]
-        width = int(lens.max())
-        if width < k + 2:                 # no row holds self and k + 1 others
-            continue
-        inrow = np.arange(width)[None, :] < lens[:, None]
-        j = nl.indices[(start[:, None] + np.arange(width)[None, :])[inrow]].astype(np.intp)
-        i = np.repeat(rows, lens)
-        d2 = (pos[0, j] - pos[0, i]) ** 2
-        for d in range(1, p.ndim):
-            d2 = d2 + (pos[d, j] - pos[d, i]) ** 2
-        d2[j == i] = np.inf               # self excluded by index
-        a = np.full((rows.size, width), np.inf)
-        a[inrow] = d2
-        part = np.partition(a, (k - 1, k), axis=1)
-        dk, dk1 = np.sqrt(part[:, k - 1]), np.sqrt(part[:, k])
-        with np.errstate(invalid="ignore"):   # short rows: inf - inf, refused below
-            tie = dk1 - dk <= 1e-9 * dk
-        h = np.where(tie, dk * (1.0 + 1e-6), 0.5 * (dk + dk1))
-        trust = p.list_radius[rows] - 2.0 * dmax
-        ok = (lens - 1 >= k + 1) & (dk1 < trust) & (h < trust)
-        # others strictly inside the new h (k, or the whole tied shell), as the kernels count them
-        cnt = np.count_nonzero(a < (h * h)[:, None], axis=1)
-        got_rows.append(rows[ok])
-        got_h.append(h[ok])
-        got_cnt.append(cnt[ok].astype(np.int32))
-    if not got_rows:
-        return rows_all[:0], np.zeros(0), np.zeros(0, dtype=np.int32)
-    return np.concatenate(got_rows), np.concatenate(got_h), np.concatenate(got_cnt)
+    need the tree search.  Costs one pass over the flagged rows (no halo, no tree)."""
+    rows = np.nonzero(flag)[0]
+    dk1, h, cnt = rows_kth_smoothing(p.pos, nl.offsets, nl.indices, rows, k)
+    trust = p.list_radius[rows] - 2.0 * dmax
+    ok = (dk1 < trust) & (h < trust)
+    return rows[ok], h[ok], cnt[ok]

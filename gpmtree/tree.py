@@ -371,3 +371,24 @@ def kth_distances(tree: Tree, pos: np.ndarray, nquery: int, k: int,
     if ierr != 0:
         raise RuntimeError(f"tree_kth_distance_api failed, ierr={ierr}")
     return dk, dk1
+
+
+def rows_kth_smoothing(pos: np.ndarray, offsets: np.ndarray, indices: np.ndarray, rows: np.ndarray,
+                       k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(dk1, h, count) of the listed local rows from their CSR entries (self excluded by index):
+    the (k+1)-th nearest entry's distance, the smoothing length by the rule of
+    gpmtree.neighbours.smoothing_for_count from the k-th and (k+1)-th (the tree's squared
+    distances, so the same bits when the row holds the k+1 nearest), and the entries inside it.
+    A row with fewer than k+1 others gets dk1 = h = huge."""
+    _check_pos(pos)
+    _check(offsets, np.int64, "offsets", (None,))
+    _check(indices, np.int32, "indices", (None,))
+    rows = np.ascontiguousarray(rows, dtype=np.int32)
+    nq = rows.size
+    dk1, h = np.empty(nq), np.empty(nq)
+    cnt = np.empty(nq, dtype=np.int32)
+    if nq:
+        _kernels.rows_kth_smoothing_api(k=int(k), rows=rows, pos=pos, offsets=offsets,
+                                        indices=indices if indices.size else np.zeros(1, dtype=np.int32),
+                                        dk1=dk1, h=h, cnt=cnt)
+    return dk1, h, cnt

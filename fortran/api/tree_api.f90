@@ -95,3 +95,19 @@ subroutine tree_kth_distance_api(ndim, n, ncap, nnodes, nquery, k, rguess, perm,
   call tree_kth_distances(ndim, n, ncap, nnodes, nquery, k, rguess, perm, spos, node_first, &
                           node_count, node_child, node_next, node_bmin, node_bmax, dk, dk1, ierr)
 end subroutine tree_kth_distance_api
+
+!> Smoothing lengths of the listed rows from their CSR entries (gpm_tree rows_kth_smoothing).
+subroutine rows_kth_smoothing_api(ndim, ntot, nloc, nq, nnz, k, rows, pos, offsets, indices, dk1, h, cnt)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_tree, only: rows_kth_smoothing
+  implicit none
+  integer(i4), intent(in) :: ndim, ntot, nloc, nq, k
+  integer(i8), intent(in) :: nnz
+  integer(i4), intent(in) :: rows(nq)
+  real(dp), intent(in) :: pos(ndim, ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(inout) :: dk1(nq), h(nq)
+  integer(i4), intent(inout) :: cnt(nq)
+  call rows_kth_smoothing(ndim, ntot, nloc, nq, k, rows, pos, offsets, indices, dk1, h, cnt)
+end subroutine rows_kth_smoothing_api
