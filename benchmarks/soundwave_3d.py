@@ -1,7 +1,7 @@
 """3-D linear sound wave, phase speed against wall time (issue "Time to accuracy", target 3).
 
     python benchmarks/soundwave_3d.py [--out reports/soundwave_3d] [--only accuracy,ladder,stability,chart]
-                                      [--stability 16,32,64,128,256]
+                                      [--stability 16,32,64,128,256] [--stability-cfl 0.2]
 
 Base scene runs/hydro/soundwave_3d.toml (32 particles per wavelength, 12x12 across, amplitude
 1e-4, t = 1 = one period, no viscosity).  Error: (omega/k - c_s)/c_s = phase_speed_rel of
@@ -13,10 +13,11 @@ divided by k c_s t_end.  Parts (each writes a CSV; `chart` redraws from the CSVs
   pseudo-random particles; error and wall time of each run (accuracy.csv);
 * ladder: 16 to 256 particles per wavelength to t = 1 on a 2x2 cross-section (on the lattice the
   wave is the same in every column, so a 2x2 periodic cross-section gives the 12x12 result to
-  round-off: 1e-14 measured at 32 per wavelength), h for 58 neighbours (ladder.csv);
+  round-off: 1e-15 absolute at 32 per wavelength), h for 58 neighbours (ladder.csv);
 * stability: 10 periods at 16 to 256 per wavelength, 2x2 cross-section, GPM order 3 at kdk CFL
-  0.2 (the largest step of the ladder), the error at every period (stability.csv): "no growth"
-  means the phase-speed error, the amplitude and the transverse velocities stay flat;
+  --stability-cfl (0.2, the largest step of the ladder, by default), the error at every period
+  (stability.csv): "no growth" means the phase-speed error, the amplitude and the transverse
+  velocities stay flat (at CFL 0.2 the 256 rung goes unstable after t = 7, see the README);
 * chart: soundwave_3d.png (error against wall time at 32 per wavelength, and against particles
   per wavelength, with the peers' points from /work/shared/anchors/sound_wave_3d.csv, measured
   elsewhere; they have no wall time, so they are horizontal lines on the wall-time panel) and
@@ -74,6 +75,13 @@ def phase_error_kdk(omega_dt: float) -> float:
     m = np.array([[1 + z / 2, (1 + z) / 2], [z, z]])   # rows: y1, dt f1 in terms of y0, dt f0
     ev = np.linalg.eigvals(m)
     return float(np.angle(ev[np.argmax(np.abs(ev))]) / omega_dt - 1.0)
+
+
+def amplification_kdk(omega_dt: float) -> float:
+    """|g| of the same recurrence: 1 + (omega dt)^4/4 to leading order, a weak growth per step
+    (the amplitude's drift over the 10-period runs)."""
+    z = 1j * omega_dt
+    return float(np.max(np.abs(np.linalg.eigvals(np.array([[1 + z / 2, (1 + z) / 2], [z, z]])))))
 
 
 def overrides(order: int, nb: int, per_wl: int, across: int, integ: str = "kdk", cfl: float = 0.2,
@@ -145,23 +153,25 @@ def ladder(out: Path) -> None:
             _write(out / "ladder.csv", rows)
 
 
-def stability(out: Path, resolutions: list[int]) -> None:
-    """The 10-period runs at the given resolutions; rows of other resolutions already in
+def stability(out: Path, resolutions: list[int], cfl: float) -> None:
+    """The 10-period runs at the given resolutions and CFL; rows of other runs already in
     stability.csv are kept (so the top rung can be run on its own)."""
-    rows = [r for r in _read(out / "stability.csv") if int(r["per_wavelength"]) not in resolutions]
+    label = f"GPM-3, 58 nb, kdk CFL {cfl:g}"
+    rows = [r for r in _read(out / "stability.csv")
+            if not (int(r["per_wavelength"]) in resolutions and r["method"] == label)]
     times = "[" + ",".join(f"{t:.1f}" for t in range(1, 10)) + "]"
     for n in resolutions:
-        m = _run(overrides(3, 58, n, 2, cfl=0.2, t_end=10.0, times=times))
+        m = _run(overrides(3, 58, n, 2, cfl=cfl, t_end=10.0, times=times))
         for e in m["errors_at_outputs"]:
             if e["t"] <= 0:
                 continue
-            rows.append({"method": "GPM-3, 58 nb, kdk CFL 0.2", "per_wavelength": n, "t": e["t"],
+            rows.append({"method": label, "cfl": cfl, "per_wavelength": n, "t": e["t"], "v_L1": e["v_L1"],
                          "dc_over_c": e["phase_speed_rel"], "amplitude_rel": e["amplitude_rel"],
                          "v_transverse_rms": e["v_transverse_rms"], "wall_s": m["wall_time_s"]})
         last = rows[-1]
         print(f"  10 periods {n:4d}/wl dc/c {last['dc_over_c']:+.3e} amp {last['amplitude_rel']:+.2e} "
               f"vT {last['v_transverse_rms']:.1e}  {m['wall_time_s']:.1f} s", flush=True)
-        _write(out / "stability.csv", sorted(rows, key=lambda r: (r["per_wavelength"], r["t"])))
+        _write(out / "stability.csv", sorted(rows, key=lambda r: (-r["cfl"], r["per_wavelength"], r["t"])))
 
 
 def chart(out: Path) -> None:
@@ -172,37 +182,44 @@ def chart(out: Path) -> None:
 
     acc, lad, stab, peers = (_read(out / "accuracy.csv"), _read(out / "ladder.csv"), _read(out / "stability.csv"),
                              _read(ANCHORS))
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
-    ax = axes[0]
-    for i, name in enumerate(dict.fromkeys(r["method"] for r in acc)):
-        rs = sorted((r for r in acc if r["method"] == name), key=lambda r: r["wall_s"])
-        mk = "s--" if "pseudo" in name else "o-"
-        ax.loglog([r["wall_s"] for r in rs], [abs(r["dc_over_c"]) for r in rs], mk, color=f"C{i % 10}", ms=4,
-                  label=name + " (CFL " + ", ".join(f"{r['cfl']:g}" for r in rs) + ")")
+    fig, axes = plt.subplots(1, 3, figsize=(17, 5.2))
     peer32 = [p for p in peers if p["per_wavelength"] == 32]
-    for j, p in enumerate(peer32):
-        ax.axhline(abs(p["dc_over_c"]), color="k", lw=0.9, ls=(0, (1 + j, 2)),
-                   label=f"{p['code']} {p['method']} (measured elsewhere, no wall time)")
-    ax.axhline(1e-4, color="red", lw=0.8, ls=":", label="target 1e-4 (lattice)")
-    ax.set_xlabel("wall time [s], one core, 4608 particles, t = 1 (machine shared)")
-    ax.set_ylabel("|omega/k - c_s| / c_s")
-    ax.set_title("32 per wavelength, 12x12 across, A = 1e-4, t = 1", fontsize=9)
-    ax.legend(fontsize=6)
-    ax.grid(True, which="both", alpha=0.3)
-    ax = axes[1]
+    for ax, key in ((axes[0], "wall_s"), (axes[1], "updates")):
+        for i, name in enumerate(dict.fromkeys(r["method"] for r in acc)):
+            # along each option's line the CFL falls (wall times on the shared machine are noisy)
+            rs = sorted((r for r in acc if r["method"] == name), key=lambda r: -r["cfl"])
+            evals = [r["steps"] * (2 if r["integrator"] == "rk2" else 1) * r["particles"] for r in rs]
+            xs = [r["wall_s"] for r in rs] if key == "wall_s" else evals
+            mk = "s--" if "pseudo" in name else "o-"
+            ax.loglog(xs, [abs(r["dc_over_c"]) for r in rs], mk, color=f"C{i % 10}", ms=4,
+                      label=name + " (CFL " + ", ".join(f"{r['cfl']:g}" for r in rs) + ")")
+        for j, p in enumerate(peer32):
+            ax.axhline(abs(p["dc_over_c"]), color=("k", "grey", "saddlebrown")[j % 3], lw=1.0,
+                       ls=("--", "-.", ":")[j % 3],
+                       label=f"{p['code']} {p['method']}, 32/wl (measured elsewhere, no wall time)")
+        ax.axhline(1e-4, color="red", lw=0.7, ls="-", label="target 1e-4 (lattice)")
+        ax.set_ylabel("|omega/k - c_s| / c_s")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_xlabel("wall time [s], one core (machine shared: 1.3-3x the unloaded time)")
+    axes[1].set_xlabel("particle-updates = particles x force evaluations (rk2: 2 per step)")
+    axes[0].set_title("32 per wavelength, 12x12 across (4608 particles), A = 1e-4, t = 1", fontsize=9)
+    axes[1].set_title("the same runs against their work", fontsize=9)
+    axes[0].legend(fontsize=6)
+    ax = axes[2]
     for i, name in enumerate(dict.fromkeys(r["method"] for r in lad)):
         rs = sorted((r for r in lad if r["method"] == name), key=lambda r: r["per_wavelength"])
         ax.loglog([r["per_wavelength"] for r in rs], [max(abs(r["dc_over_c"]), 1e-9) for r in rs], "o-",
                   color=f"C{i}", label=name)
         ax.loglog([r["per_wavelength"] for r in rs], [abs(r["kdk_phase_error_model"]) for r in rs], ":",
                   color=f"C{i}", lw=0.8)
-    for code, mk in (("phantom", "^"), ("gizmo", "v")):
+    for code in ("phantom", "gizmo"):
         for meth in dict.fromkeys(p["method"] for p in peers if p["code"] == code):
+            mk = {"quintic": "^", "cubic": "<"}.get(meth, "v")
             ps = sorted((p for p in peers if p["code"] == code and p["method"] == meth),
                         key=lambda p: p["per_wavelength"])
             ax.loglog([p["per_wavelength"] for p in ps], [abs(p["dc_over_c"]) for p in ps], mk + "--", color="k",
                       mfc="none", label=f"{code} {meth} (measured elsewhere)")
-    ax.axhline(1e-4, color="red", lw=0.8, ls=":")
+    ax.axhline(1e-4, color="red", lw=0.7, ls="-")
     ax.set_xlabel("particles per wavelength (lattice; ours on a 2x2 periodic cross-section)")
     ax.set_ylabel("|omega/k - c_s| / c_s")
     ax.set_title("dotted: kdk's own phase error (5/12)(omega dt)^2 at that CFL", fontsize=9)
@@ -213,21 +230,24 @@ def chart(out: Path) -> None:
     plt.close(fig)
     if stab:
         fig, axes = plt.subplots(1, 3, figsize=(13, 4))
-        for i, n in enumerate(dict.fromkeys(r["per_wavelength"] for r in stab)):
-            rs = sorted((r for r in stab if r["per_wavelength"] == n), key=lambda r: r["t"])
+        for i, (n, cfl) in enumerate(dict.fromkeys((r["per_wavelength"], r["cfl"]) for r in stab)):
+            rs = sorted((r for r in stab if r["per_wavelength"] == n and r["cfl"] == cfl), key=lambda r: r["t"])
             t = [r["t"] for r in rs]
-            axes[0].plot(t, [r["dc_over_c"] for r in rs], "o-", ms=3, color=f"C{i}", label=f"{n:g}/wavelength")
+            axes[0].plot(t, [r["dc_over_c"] for r in rs], "o-", ms=3, color=f"C{i}", label=f"{n:g}/wavelength, CFL {cfl:g}")
             axes[1].plot(t, [r["amplitude_rel"] for r in rs], "o-", ms=3, color=f"C{i}")
+            g = amplification_kdk(2 * np.pi * cfl / n)
+            axes[1].plot(t, [g ** (tt * n / cfl) - 1.0 for tt in t], ":", color=f"C{i}", lw=1)
             axes[2].semilogy(t, [max(r["v_transverse_rms"], 1e-20) for r in rs], "o-", ms=3, color=f"C{i}")
         axes[0].set_yscale("symlog", linthresh=1e-5)
         axes[0].set_ylabel("(omega/k - c_s)/c_s from the phase at t")
-        axes[1].set_ylabel("fitted amplitude / A - 1")
+        axes[1].set_ylabel("fitted amplitude / A - 1 (dotted: kdk's |g|^steps - 1)")
+        axes[1].set_yscale("symlog", linthresh=1e-6)
         axes[2].set_ylabel("rms transverse velocity / A")
         for ax in axes:
             ax.set_xlabel("t (periods)")
             ax.grid(True, which="both", alpha=0.3)
         axes[0].legend(fontsize=7)
-        fig.suptitle("GPM-3, 58 neighbours, kdk CFL 0.2, lattice, 2x2 periodic cross-section, 10 periods", fontsize=9)
+        fig.suptitle("GPM-3, 58 neighbours, kdk, lattice, 2x2 periodic cross-section, 10 periods", fontsize=9)
         fig.tight_layout()
         fig.savefig(out / "stability.png", dpi=120)
         plt.close(fig)
@@ -238,12 +258,13 @@ def main() -> None:
     ap.add_argument("--out", default="reports/soundwave_3d")
     ap.add_argument("--only", default="accuracy,ladder,stability,chart")
     ap.add_argument("--stability", default="16,32,64,128,256", help="resolutions of the 10-period sweep")
+    ap.add_argument("--stability-cfl", type=float, default=0.2, help="kdk CFL of the 10-period sweep")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     for part in a.only.split(","):
         if part == "stability":
-            stability(out, [int(n) for n in a.stability.split(",")])
+            stability(out, [int(n) for n in a.stability.split(",")], a.stability_cfl)
         elif part in ("accuracy", "ladder", "chart"):
             globals()[part](out)
         else:

@@ -2,7 +2,7 @@
 
 The scene is 32 per wavelength with 12x12 particles across; on the lattice every column carries
 the same wave, so a 2x2 periodic cross-section gives the same phase speed to round-off
-(measured: 12x12 and 2x2 agree to 1e-14 at kdk CFL 0.2), at 128 particles instead of 4608.
+(measured: 12x12 and 2x2 agree to 1e-15 absolute at kdk CFL 0.2), at 128 particles, not 4608.
 """
 
 from __future__ import annotations
@@ -51,8 +51,9 @@ def test_time_error_is_kdk_phase_error(scene_run, coarse_step_run):
     """The speed error's change from CFL 0.05 to 0.2 is the integrator's phase error: the
     spatial error is the same in both runs, so the difference must match the recurrence's
     phase error at omega dt = 2 pi CFL / 32 (model +6.04e-4; measured +5.77e-4).  Tolerance
-    10 %: the model is the bare ODE, without the last, shorter step to t = 1 and the particles'
-    drift; a first-order or a leapfrog-like time error (+6.4e-5 at CFL 0.2) fails it."""
+    10 %: the runs fall 4-5 % below the model at every resolution, also at 256 per wavelength
+    where the fit's own error is negligible (a residual not explained yet); a first-order or
+    a leapfrog-like time error ((omega dt)^2/24 = +6.4e-5 at CFL 0.2) fails it."""
     e_fine = scene_run[1]["errors"]["phase_speed_rel"]
     e_coarse = coarse_step_run[1]["errors"]["phase_speed_rel"]
     model = _kdk_phase_error(2 * np.pi * 0.2 / 32) - _kdk_phase_error(2 * np.pi * 0.05 / 32)
@@ -60,3 +61,25 @@ def test_time_error_is_kdk_phase_error(scene_run, coarse_step_run):
     # the spatial part left (Richardson, second order in dt) is within the target as well
     spatial = e_fine - (e_coarse - e_fine) / 15.0
     assert abs(spatial) < 1e-4
+
+
+def test_ten_periods_no_growth():
+    """10 periods at 16 per wavelength (the coarsest rung of the issue's 16-256 range, 2x2
+    across, kdk CFL 0.2: the largest omega dt of the range): the speed error does not grow, the
+    transverse velocities stay at round-off, and the amplitude drifts only by the integrator's
+    own |g| = 1 + (omega dt)^4/4 per step (the recurrence of _kdk_phase_error).  Not covered:
+    the short longitudinal mode that the same |g| grows from round-off over ~6000-9000 steps at
+    CFL 0.2 (128 and 256 per wavelength over 10 periods; README "3-D sound wave")."""
+    sim, m = run_scene("hydro/soundwave_3d.toml", "particles.n=[16,2,2]", "domain.box=[1.0,0.125,0.125]",
+                       "smoothing.h=0.15", "time.cfl=0.2", "time.t_end=10.0", "output.times=[1.0]",
+                       "output.plots=false")
+    e1, e10 = (next(e for e in m["errors_at_outputs"] if abs(e["t"] - t) < 1e-9) for t in (1.0, 10.0))
+    # speed error of periods 2-10 against period 1 (measured +1.707e-3 and +1.645e-3): a
+    # dispersion error that grows with time, or an instability, changes it by far more than 10 %
+    later = (10.0 * e10["phase_speed_rel"] - e1["phase_speed_rel"]) / 9.0
+    assert later == pytest.approx(e1["phase_speed_rel"], rel=0.1)
+    assert e10["v_transverse_rms"] < 1e-10                      # measured 8e-18 of A
+    z = 1j * 2 * np.pi * 0.2 / 16
+    g = np.max(np.abs(np.linalg.eigvals(np.array([[1 + z / 2, (1 + z) / 2], [z, z]]))))
+    # measured +7.37e-3 against the model's +7.73e-3 (801 steps of |g| - 1 = 9.6e-6); 10 %
+    assert e10["amplitude_rel"] == pytest.approx(g ** m["steps"] - 1.0, rel=0.1)
