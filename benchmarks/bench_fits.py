@@ -41,23 +41,9 @@ import time
 import numpy as np
 
 from gpmtree import _kernels as _k
-from gpmtree.bench import fit_flops
+from gpmtree.bench import dgemm_rate, fit_flops
 from gpmtree.kernels import RCOND_MIN, nbasis, weight_cut
 from gpmtree.tree import build_tree, curve_order, neighbours
-
-
-def dgemm_rate(n: int = 2000, repeats: int = 5) -> float:
-    """One-core numpy DGEMM, flop/s (best of repeats, n^3 matmul: the peak, least disturbed on a
-    shared machine)."""
-    code = ("import numpy as np, time\n"
-            f"a = np.random.default_rng(0).random(({n}, {n})); b = a.copy(); a @ b\n"
-            "ts = []\n"
-            f"for _ in range({repeats}):\n"
-            "    t = time.perf_counter(); a @ b; ts.append(time.perf_counter() - t)\n"
-            f"print(2.0 * {n}**3 / np.min(ts))\n")
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    return float(out.stdout.strip())
 
 
 def particles(side: int, k: int, seed: int = 1, skin: float = 0.1, hvar: float = 0.0):

@@ -19,7 +19,7 @@ divided by k c_s t_end.  Parts (each writes a CSV; `chart` redraws from the CSVs
   (stability.csv): "no growth" means the phase-speed error, the amplitude and the transverse
   velocities stay flat (at CFL 0.2 the 256 rung goes unstable after t = 7, see the README);
 * chart: soundwave_3d.png (error against wall time at 32 per wavelength, and against particles
-  per wavelength, with the peers' points from /work/shared/anchors/sound_wave_3d.csv, measured
+  per wavelength, with the peers' points from gpmtree/analysis/data/peers_sound_wave_3d.csv, measured
   elsewhere; they have no wall time, so they are horizontal lines on the wall-time panel) and
   stability.png.
 
@@ -42,7 +42,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE = ROOT / "runs" / "hydro" / "soundwave_3d.toml"
-ANCHORS = Path("/work/shared/anchors/sound_wave_3d.csv")
+#: the peers' points (a copy of ../shared/anchors/sound_wave_3d.csv installed with the package)
+ANCHORS = Path(str(__import__("importlib.resources").resources.files("gpmtree.analysis") / "data"
+                   / "peers_sound_wave_3d.csv"))
 
 #: h for the neighbour counts (initial guesses, in lattice spacings; h then adapts)
 H_SPACINGS = {32: 1.9, 58: 2.4, 113: 3.0}
@@ -116,9 +118,10 @@ def _read(path: Path) -> list[dict]:
     if not path.exists():
         return []
     with path.open() as f:
+        lines = [line for line in f if not line.startswith("#")]
         return [{k: (v if k in ("method", "code", "integrator", "weight", "arrangement", "kernel") else
                      float(v) if v not in ("", None) else math.nan) for k, v in r.items()}
-                for r in csv.DictReader(f)]
+                for r in csv.DictReader(lines)]
 
 
 def accuracy(out: Path) -> None:

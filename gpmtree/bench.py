@@ -192,13 +192,16 @@ def step_shares(quick: bool) -> dict:
     return {"particles": sim.p.nloc, "steps": 32, "total_s": total, **{f"share_{k}": v / total for k, v in parts.items()}}
 
 
-def dgemm_rate() -> float:
+def dgemm_rate(n: int = 2000, repeats: int = 5) -> float:
+    """One-core numpy DGEMM, flop/s: the best of ``repeats`` n^3 products in a subprocess with one
+    BLAS thread (the peak, least disturbed on a shared machine; 2000^3 reads higher than 1000^3
+    here: about 73 against 50 GFlop/s)."""
     code = ("import numpy as np, time\n"
-            "a = np.random.default_rng(0).random((1000, 1000)); b = a.copy(); a @ b\n"
+            f"a = np.random.default_rng(0).random(({n}, {n})); b = a.copy(); a @ b\n"
             "ts = []\n"
-            "for _ in range(5):\n"
+            f"for _ in range({repeats}):\n"
             "    t = time.perf_counter(); a @ b; ts.append(time.perf_counter() - t)\n"
-            "print(2e9 / np.median(ts))\n")
+            f"print(2.0 * {n}**3 / np.min(ts))\n")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     return float(out.stdout.strip())

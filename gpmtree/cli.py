@@ -228,7 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Error against wall time and particle count over resolution ladders.")
     c.add_argument("--out", default="reports/charts", help="output folder (default: reports/charts)")
     c.add_argument("--quick", action="store_true", help="two rungs per ladder (smoke run)")
-    c.add_argument("--only", default="soundwave,sod,sod_3d,mhd_wave,vortex,collapse", help="comma-separated charts to draw")
+    c.add_argument("--only", default="soundwave,sod,sod_3d,soundwave_3d,mhd_wave,vortex,collapse",
+                   help="comma-separated charts to draw")
     c.set_defaults(func=cmd_charts)
     ls = sub.add_parser("list", help="list the scenes in runs/", description="List scene files and their descriptions.")
     ls.set_defaults(func=cmd_list)

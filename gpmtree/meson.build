@@ -11,7 +11,8 @@ py.install_sources(['analysis/__init__.py', 'analysis/charts.py', 'analysis/riem
 # Reference data read through importlib.resources (benchmarks/make_brio_wu_reference.py,
 # benchmarks/orszag_tang_reference.py and benchmarks/evrard_reference.py write them).
 py.install_sources(['analysis/data/brio_wu_reference.npz', 'analysis/data/orszag_tang_reference.npz',
-    'analysis/data/evrard_reference.npz', 'analysis/data/peers_sod3d.csv'], subdir: 'gpmtree/analysis/data')
+    'analysis/data/evrard_reference.npz', 'analysis/data/peers_sod3d.csv',
+    'analysis/data/peers_sound_wave_3d.csv'], subdir: 'gpmtree/analysis/data')
 py.install_sources(['io/__init__.py', 'io/checkpoint.py', 'io/rundir.py', 'io/snapshot.py'], subdir: 'gpmtree/io')
 py.install_sources(['parallel/__init__.py', 'parallel/comm.py', 'parallel/domain.py', 'parallel/reduce.py'],
   subdir: 'gpmtree/parallel')

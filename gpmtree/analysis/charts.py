@@ -3,7 +3,7 @@ particle count over a ladder of resolutions, for GPM order 1, GPM order 2, GPM o
 conservative form with the continuous weight (Sod only, see wave_methods) and reference SPH,
 and for Euler against kick-drift-kick.
 
-    gpmtree charts [--out reports/charts] [--quick] [--only soundwave,sod,sod_3d,mhd_wave,vortex,collapse]
+    gpmtree charts [--out reports/charts] [--quick] [--only soundwave,sod,sod_3d,soundwave_3d,mhd_wave,vortex,collapse]
 
 * linear sound wave (runs/hydro/soundwave_2d.toml, one period, pseudo-random lattice with
   jitter 0.25 so the fit order matters, h = 3.13 spacings): L1 error of v_x in units of the
@@ -13,6 +13,9 @@ and for Euler against kick-drift-kick.
 * 3-D Sod tube for time to accuracy (runs/hydro/sod_3d_fast.toml and its lower rungs, each run
   under ``mpirun -n 2`` and timed as a whole command): L1(rho) per particle and volume-weighted,
   with the peer's points (Phantom, measured elsewhere: analysis/data/peers_sod3d.csv);
+* 3-D sound wave (runs/hydro/soundwave_3d.toml on a 2 x 2 cross-section, 16-128 per wavelength,
+  GPM order 1 and 3 at kdk CFL 0.2 and order 3 at 0.05): |omega/k - c_s|/c_s against wall time
+  and against particles per wavelength, with the peers' points (analysis/data/peers_sound_wave_3d.csv);
 * fast MHD wave at 45 degrees (runs/mhd/linear_wave.toml, one period): phase-speed error, GPM
   order 1 and 2 and the reference SPMHD (MHD_METHODS);
 * magnetized vortex (runs/mhd/vortex.toml): rms error of b against the kinematic solution
@@ -176,6 +179,40 @@ def sod3d_peers() -> list[dict]:
              "wall_s": float(r["wall_s"]), "error": float(r["L1_rho"])} for r in rows]
 
 
+#: 3-D sound wave ladder (issue "Time to accuracy", target 3; runs/hydro/soundwave_3d.toml): label,
+#: order, CFL; 58 neighbours, kdk, lattice, on a 2 x 2 periodic cross-section (on the lattice the
+#: same phase speed as 12 x 12 to 1e-15: README "3-D sound wave")
+WAVE3D_METHODS = [("GPM-1, kdk CFL 0.2", 1, 0.2), ("GPM-3, kdk CFL 0.2", 3, 0.2), ("GPM-3, kdk CFL 0.05", 3, 0.05)]
+
+
+def wave3d_ladder(quick: bool) -> list[dict]:
+    from gpmtree.driver import run_scene
+
+    rows = []
+    for n in ([16, 32] if quick else [16, 32, 64, 128]):
+        dx = 1.0 / n
+        for label, order, cfl in WAVE3D_METHODS:
+            ov = [f"scheme.order={order}", f"smoothing.h={2.4 * dx}", f"particles.n=[{n},2,2]",
+                  f"domain.box=[1.0,{2 * dx:.12g},{2 * dx:.12g}]", f"time.cfl={cfl}", "output.plots=false"]
+            _, m = run_scene(_runs() / "hydro/soundwave_3d.toml", ov)
+            rows.append({"problem": "soundwave_3d", "method": label, "particles": m["particles"], "per_wavelength": n,
+                         "wall_s": m["wall_time_s"], "error": abs(m["errors"]["phase_speed_rel"]),
+                         "signed_error": m["errors"]["phase_speed_rel"], "steps": m["steps"]})
+            print(f"  wave3d {n:4d}/wl {label:22s} dc/c {rows[-1]['signed_error']:+.3e}  {m['wall_time_s']:.2f} s",
+                  flush=True)
+    return rows
+
+
+def wave3d_peers() -> list[dict]:
+    """The peers' 3-D wave points (Phantom, GIZMO; measured elsewhere, without wall times)."""
+    from importlib.resources import files
+
+    text = (files("gpmtree.analysis") / "data" / "peers_sound_wave_3d.csv").read_text()
+    rows = csv.DictReader(line for line in text.splitlines() if not line.startswith("#"))
+    return [{"method": f"{r['code']} {r['method']} (measured elsewhere)", "per_wavelength": int(r["per_wavelength"]),
+             "error": abs(float(r["dc_over_c"]))} for r in rows]
+
+
 #: MHD ladders' methods: label, scheme, order, form
 MHD_METHODS = [
     ("GPM order 1", "gpm", 1, "gradient"),
@@ -278,7 +315,8 @@ def fastest(rows: list[dict]) -> tuple[float, str | None]:
     return target, who
 
 
-def chart(rows: list[dict], title: str, ylabel: str, path: Path, peers: list[dict] | None = None) -> str | None:
+def chart(rows: list[dict], title: str, ylabel: str, path: Path, peers: list[dict] | None = None,
+          xkey: str = "particles") -> str | None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -289,19 +327,24 @@ def chart(rows: list[dict], title: str, ylabel: str, path: Path, peers: list[dic
     for name in dict.fromkeys(r["method"] for r in rows):
         rs = sorted((r for r in rows if r["method"] == name), key=lambda r: r["particles"])
         axes[0].loglog([r["wall_s"] for r in rs], [r["error"] for r in rs], "o-", label=name)
-        axes[1].loglog([r["particles"] for r in rs], [r["error"] for r in rs], "o-", label=name)
+        axes[1].loglog([r[xkey] for r in rs], [r["error"] for r in rs], "o-", label=name)
     for name in dict.fromkeys(r["method"] for r in peers or ()):
-        rs = sorted((r for r in peers if r["method"] == name), key=lambda r: r["particles"])
-        for ax, key in zip(axes, ("wall_s", "particles")):
-            ax.loglog([r[key] for r in rs], [r["error"] for r in rs], "s--", mfc="none", label=name)
+        rs = sorted((r for r in peers if r["method"] == name), key=lambda r: r[xkey])
+        for ax, key in zip(axes, ("wall_s", xkey)):
+            if all(key in r for r in rs):      # (peers measured without a wall time: right panel only)
+                ax.loglog([r[key] for r in rs], [r["error"] for r in rs], "s--", mfc="none", label=name)
     for ax in axes:
         ax.axhline(target, color="grey", lw=0.8, ls=":")
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_xlabel("wall time [s] (one core)" if not peers else "wall time [s] (2 cores)")
-    axes[1].set_xlabel("particles")
+    ranks = max(int(float(r.get("ranks", 1))) for r in rows)
+    axes[0].set_xlabel("wall time [s] (one core)" if ranks == 1 else f"wall time [s] ({ranks} ranks, whole command)")
+    axes[1].set_xlabel({"per_wavelength": "particles per wavelength"}.get(xkey, xkey))
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"{title}: fastest to error {target:.2e} is {who}", fontsize=9)
+    if peers:
+        axes[1].legend(fontsize=7)
+    among = " of gpmtree's methods" if peers else ""
+    fig.suptitle(f"{title}: fastest{among} to error {target:.2e} is {who}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -312,6 +355,7 @@ CHARTS = {  # name: ladder, title, error label
     "soundwave": (wave_ladder, "Linear sound wave (2-D, pseudo-random, t = 1)", "L1(v_x) / amplitude"),
     "sod": (sod_ladder, "Sod tube (2-D, t = 0.2)", "mean L1(rho) per particle"),
     "sod_3d": (sod3d_ladder, "Sod tube (3-D, t = 0.2, 2 ranks)", "mean L1(rho) per particle"),
+    "soundwave_3d": (wave3d_ladder, "Linear sound wave (3-D lattice, 58 neighbours, t = 1)", "|omega/k - c_s| / c_s"),
     "mhd_wave": (mhd_wave_ladder, "Fast MHD wave at 45 deg (3-D lattice, t = 0.5)", "|phase speed error|"),
     "vortex": (vortex_ladder, "Magnetized vortex (2-D, pseudo-random)", "rms |b - b_exact| / b0"),
     "collapse": (collapse_ladder, "Isothermal collapse in the eq.-19 well (3-D box)",
@@ -320,7 +364,9 @@ CHARTS = {  # name: ladder, title, error label
 
 
 #: peers' points drawn on a chart, measured elsewhere
-PEERS = {"sod_3d": sod3d_peers}
+PEERS = {"sod_3d": sod3d_peers, "soundwave_3d": wave3d_peers}
+#: the right panel's abscissa where it is not the particle count
+XKEY = {"soundwave_3d": "per_wavelength"}
 
 
 def make_charts(out: Path, quick: bool = False, only: str = ",".join(CHARTS)) -> dict:
@@ -335,5 +381,6 @@ def make_charts(out: Path, quick: bool = False, only: str = ",".join(CHARTS)) ->
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-        result[name] = chart(rows, title, ylabel, out / f"{name}.png", peers=PEERS.get(name, lambda: None)())
+        result[name] = chart(rows, title, ylabel, out / f"{name}.png", peers=PEERS.get(name, lambda: None)(),
+                             xkey=XKEY.get(name, "particles"))
     return result

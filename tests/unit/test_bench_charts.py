@@ -96,6 +96,25 @@ def test_charts_quick_sod_3d(tmp_path):
     assert min(p["error"] for p in peers) == 3.28e-3
 
 
+def test_charts_quick_soundwave_3d(tmp_path):
+    """The 3-D wave ladder's quick rungs (16 and 32 per wavelength, 2 x 2 across): every method,
+    order 3 at CFL 0.05 within the target's 1e-4 at 32 per wavelength (measured -1.2e-5 on
+    12 x 12), order 1 an order of magnitude off (-1.2e-2), and the peers' six points."""
+    from gpmtree.analysis.charts import WAVE3D_METHODS, wave3d_peers
+
+    env = dict(os.environ, PYTHONSAFEPATH="1")
+    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", "soundwave_3d", "--out",
+                        str(tmp_path)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "soundwave_3d.png").stat().st_size > 10_000
+    rows = list(csv.DictReader((tmp_path / "soundwave_3d.csv").open()))
+    assert {row["method"] for row in rows} == {m[0] for m in WAVE3D_METHODS} and len(rows) == 6
+    at32 = {row["method"]: float(row["error"]) for row in rows if int(row["per_wavelength"]) == 32}
+    assert at32["GPM-3, kdk CFL 0.05"] < 1e-4
+    assert at32["GPM-1, kdk CFL 0.2"] > 10 * at32["GPM-3, kdk CFL 0.05"]
+    assert len(wave3d_peers()) == 6
+
+
 def check_charts(out, log: str) -> None:
     """The assertions of test_charts_quick_runs_every_method on a folder written by
     `gpmtree charts --quick` and its log."""
