@@ -35,6 +35,15 @@ def test_bench_quick_tree_and_dgemm(tmp_path):
     assert [row["particles"] for row in res["tree"]["rows"]] == [10000, 100000]
 
 
+def run_charts(tmp_path, only: str) -> subprocess.CompletedProcess:
+    """`gpmtree charts --quick --only ONLY` into tmp_path (the installed package); must succeed."""
+    env = dict(os.environ, PYTHONSAFEPATH="1")
+    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", only, "--out", str(tmp_path)],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr
+    return r
+
+
 def test_charts_quick_runs_every_method(tmp_path):
     """The quick ladders (wave 16 and 32 particles per wavelength, Sod 100 and 200 across the
     tube): every method is there, its error falls as the resolution rises, its steps follow
@@ -42,10 +51,7 @@ def test_charts_quick_runs_every_method(tmp_path):
     table implies.  Errors and steps are deterministic; wall times only where the work differs eightfold (Euler against kdk)."""
     # the command drives every scheme through the base scenes' overrides: a scene key the
     # schema rejects for one method (e.g. a GPM order for SPH) fails it here, not in a long run
-    env = dict(os.environ, PYTHONSAFEPATH="1")
-    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", "soundwave,sod", "--out",
-                        str(tmp_path)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
-    assert r.returncode == 0, r.stderr
+    r = run_charts(tmp_path, "soundwave,sod")
     check_charts(tmp_path, r.stdout + r.stderr)
 
 
@@ -55,10 +61,7 @@ def test_charts_quick_vortex(tmp_path):
     rungs, the field error falling with resolution for GPM (measured 0.19 -> 0.12)."""
     from gpmtree.analysis.charts import MHD_METHODS
 
-    env = dict(os.environ, PYTHONSAFEPATH="1")
-    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", "vortex", "--out",
-                        str(tmp_path)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
-    assert r.returncode == 0, r.stderr
+    r = run_charts(tmp_path, "vortex")
     assert (tmp_path / "vortex.png").stat().st_size > 10_000
     rows = list(csv.DictReader((tmp_path / "vortex.csv").open()))
     assert {row["method"] for row in rows} == {m[0] for m in MHD_METHODS}
@@ -79,10 +82,7 @@ def test_charts_quick_sod_3d(tmp_path):
 
     ov = sod3d_overrides(0.0025, 14)       # the scene's own rung: the overrides reproduce it
     assert ov == ["particles.n=[424,14,14]", "domain.box=[1.06,0.035,0.035]", "domain.origin=[-0.53,0,0]"]
-    env = dict(os.environ, PYTHONSAFEPATH="1")
-    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", "sod_3d", "--out",
-                        str(tmp_path)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
-    assert r.returncode == 0, r.stderr
+    run_charts(tmp_path, "sod_3d")
     assert (tmp_path / "sod_3d.png").stat().st_size > 10_000
     rows = list(csv.DictReader((tmp_path / "sod_3d.csv").open()))
     assert len(rows) == 1
@@ -102,10 +102,7 @@ def test_charts_quick_soundwave_3d(tmp_path):
     12 x 12), order 1 an order of magnitude off (-1.2e-2), and the peers' six points."""
     from gpmtree.analysis.charts import WAVE3D_METHODS, wave3d_peers
 
-    env = dict(os.environ, PYTHONSAFEPATH="1")
-    r = subprocess.run([sys.executable, "-m", "gpmtree", "charts", "--quick", "--only", "soundwave_3d", "--out",
-                        str(tmp_path)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
-    assert r.returncode == 0, r.stderr
+    run_charts(tmp_path, "soundwave_3d")
     assert (tmp_path / "soundwave_3d.png").stat().st_size > 10_000
     rows = list(csv.DictReader((tmp_path / "soundwave_3d.csv").open()))
     assert {row["method"] for row in rows} == {m[0] for m in WAVE3D_METHODS} and len(rows) == 6
