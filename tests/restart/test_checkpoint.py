@@ -30,6 +30,11 @@ CASES = {
     # conservative GPM, adaptive h (h resets at rebuilds), symmetric lists, operators exchanged
     "sod_conservative": ("hydro/sod_2d_conservative.toml", "particles.n=[100,4]", "time.t_end=0.05",
                          "output.times=[0.02]"),
+    # boundary particles (the store's "fixed" field comes back), CFL 0.3, h from the lists, the
+    # relative drift bound's list reference and no evaluation after h resets (sod_3d_fast's options)
+    "sod_fixed": ("hydro/sod_2d_conservative.toml", "particles.n=[56,4]", "domain.box=[1.12,0.08]",
+                  "domain.origin=[-0.56,0]", "domain.periodic=[false,true]", "problem.fixed=0.5", "time.cfl=0.3",
+                  "smoothing.reevaluate=false", "time.t_end=0.15", "output.times=[0.05]"),
     # reference SPH, 3-D random particles, variable h, summed density
     "sph": ("hydro/fig6_sph.toml", "particles.n=[10,10,10]", "time.t_end=0.05", "output.times=[]"),
     # paper's Euler integrator, steepening wave on 16 neighbours
