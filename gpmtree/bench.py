@@ -214,6 +214,29 @@ def lattice_for(n: float) -> list[int]:
     return [nx, nx // 4, nx // 4]
 
 
+def run_scene_command(scene: Path, overrides: list[str], ranks: int = 1, mpirun: bool | None = None,
+                      mpi_args: tuple[str, ...] = ()) -> tuple[dict, float]:
+    """``python -m gpmtree run SCENE --set ...`` as a command in a temporary folder, under
+    ``mpirun -n RANKS --oversubscribe MPI_ARGS`` (mpirun None: where mpirun exists and ranks > 1),
+    one thread per rank, as root where need be: its metrics.json and the whole command's wall
+    time (start-up and set-up included)."""
+    import shutil
+
+    if mpirun is None:
+        mpirun = ranks > 1 and shutil.which("mpirun") is not None
+    env = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMP_NUM_THREADS="1")
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "gpmtree", "run", str(scene), "--quiet", "--out", tmp, "--overwrite",
+               *[a for o in overrides for a in ("--set", o)]]
+        if mpirun:
+            cmd = ["mpirun", "-n", str(ranks), "--oversubscribe", *mpi_args, *cmd]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        return json.loads((Path(tmp) / "metrics.json").read_text()), wall
+
+
 def mpi_rows(quick: bool, lattices: list[list[int]] | None = None, steps: int = 32) -> list[dict]:
     """Step-loop wall time (set-up excluded) of the fig. 5 scene on 1 and 2 ranks (mpirun), with
     the halo bytes per evaluation, bytes migrated per rebuild and the load imbalance."""
@@ -223,22 +246,12 @@ def mpi_rows(quick: bool, lattices: list[list[int]] | None = None, steps: int = 
         return []
     if lattices is None:
         lattices = [lattice_for(5e4)] if quick else [lattice_for(1e5), lattice_for(1e6)]
-    env = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMP_NUM_THREADS="1")
     rows = []
     for lat in lattices:
-        res = {}
-        with tempfile.TemporaryDirectory() as tmp:
-            for np_ in (1, 2):
-                out = Path(tmp) / f"n{np_}"
-                sets = [f"particles.n=[{lat[0]},{lat[1]},{lat[2]}]", f"time.max_steps={steps}", "time.t_end=1.0",
-                        "output.times=[]", "output.plots=false", "time.integrator=kdk", "time.cfl=0.1"]
-                cmd = ["mpirun", "-n", str(np_), "--oversubscribe", "--bind-to", "core", sys.executable, "-m",
-                       "gpmtree", "run", str(_runs_dir() / "hydro/fig5_gpm.toml"), "--quiet", "--out", str(out),
-                       *[a for s in sets for a in ("--set", s)]]
-                subprocess.run(cmd, check=True, env=env, capture_output=True, text=True)
-                res[np_] = json.loads((out / "metrics.json").read_text())
-        m1, m2 = res[1], res[2]
+        sets = [f"particles.n=[{lat[0]},{lat[1]},{lat[2]}]", f"time.max_steps={steps}", "time.t_end=1.0",
+                "output.times=[]", "output.plots=false", "time.integrator=kdk", "time.cfl=0.1"]
+        m1, m2 = (run_scene_command(_runs_dir() / "hydro/fig5_gpm.toml", sets, np_, mpirun=True,
+                                    mpi_args=("--bind-to", "core"))[0] for np_ in (1, 2))
         counts = m2["local_particles_per_rank"]
         rows.append({"particles": m1["particles"], "steps": m1["steps"], "wall_1_s": m1["wall_time_s"],
                      "wall_2_s": m2["wall_time_s"], "speedup": m1["wall_time_s"] / m2["wall_time_s"],

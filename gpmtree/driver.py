@@ -295,17 +295,25 @@ class Simulation:
         self.counters.wall["refine"] = self.counters.wall.get("refine", 0.0) + _time.perf_counter() - t0
         return res
 
+    def _count_left(self) -> np.ndarray | None:
+        """The local particles whose neighbour count left N +- tol N (None: h is not adapted
+        to a count, smoothing.mode != 'neighbours')."""
+        sm = self.scene["smoothing"]
+        if sm["mode"] != "neighbours":
+            return None
+        k = int(sm["neighbours"])
+        return np.abs(self.p.nneigh - k) > sm["tolerance"] * k
+
     def _smoothing_from_lists(self) -> bool:
         """Variable h of the particles whose count left N +- tol N, from their list rows where
         those are complete (gpmtree.neighbours.smoothing_from_lists: the same h as the tree
         search, without its wider halo); True if any h changed on any rank."""
-        sm = self.scene["smoothing"]
-        if sm["mode"] != "neighbours":
+        flag = self._count_left()
+        if flag is None:
             return False
-        p, k = self.p, int(sm["neighbours"])
-        flag = np.abs(p.nneigh - k) > sm["tolerance"] * k
+        p = self.p
         d, _ = drift_bounds(p, self.comm, 0.0)
-        rows, h, cnt = smoothing_from_lists(p, self.nl, k, flag, d)
+        rows, h, cnt = smoothing_from_lists(p, self.nl, int(self.scene["smoothing"]["neighbours"]), flag, d)
         p.h[rows] = h
         p.nneigh[rows] = cnt
         done = int(self.comm.allreduce_sum(float(rows.size)))
@@ -316,17 +324,16 @@ class Simulation:
         """Variable h: particles whose count left N +- tol N get h between the N-th and
         (N+1)-th neighbour distance (all of them at the start, and those with IDs in
         ``force``: the particles just merged or split)."""
-        sm = self.scene["smoothing"]
-        if sm["mode"] != "neighbours":
+        flag = self._count_left()
+        if flag is None:
             return False
-        p, n, k = self.p, self.p.nloc, int(sm["neighbours"])
+        p, n, k = self.p, self.p.nloc, int(self.scene["smoothing"]["neighbours"])
         if initial:
             flag = np.ones(n, dtype=bool)
-        else:
-            flag = np.abs(p.nneigh - k) > sm["tolerance"] * k
-            if force:
-                flag |= np.isin(p.ids[:n], np.fromiter(force, dtype=np.uint64, count=len(force)))
-        if self.comm.allreduce_sum(float(np.count_nonzero(flag))) == 0:
+        elif force:
+            flag |= np.isin(p.ids[:n], np.fromiter(force, dtype=np.uint64, count=len(force)))
+        nflag = int(self.comm.allreduce_sum(float(np.count_nonzero(flag))))
+        if nflag == 0:
             return False
         reach = self._make_ghosts(self.comm.allreduce_max(float(np.max(p.h[:n], initial=0.0))) * 2.0)
         while True:
@@ -335,7 +342,7 @@ class Simulation:
                 break
             reach = self._make_ghosts(2.0 * reach)
         p.h[:n] = np.where(flag, hnew, p.h[:n])
-        self.counters.h_resets += int(self.comm.allreduce_sum(float(np.count_nonzero(flag))))
+        self.counters.h_resets += nflag
         return True
 
     # ---------------------------------------------------------------- rates and steps

@@ -130,35 +130,13 @@ def sod3d_overrides(spacing: float, across: int) -> list[str]:
             f"domain.origin=[{-length:.10g},0,0]"]
 
 
-def _mpirun_scene(scene: Path, overrides: list[str], ranks: int = 2) -> tuple[dict, float]:
-    """Run a scene as a command (under mpirun with ``ranks`` ranks where mpirun exists) and
-    return its metrics and the wall time of the whole command."""
-    import json
-    import os
-    import shutil
-    import subprocess
-    import sys
-    import tempfile
-    import time
-
-    env = dict(os.environ, PYTHONSAFEPATH="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMP_NUM_THREADS="1")
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "gpmtree", "run", str(scene), "--quiet", "--out", tmp, "--overwrite",
-               *[a for o in overrides for a in ("--set", o)]]
-        if shutil.which("mpirun") is not None and ranks > 1:
-            cmd = ["mpirun", "-n", str(ranks), "--oversubscribe", *cmd]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, env=env, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
-        return json.loads((Path(tmp) / "metrics.json").read_text()), wall
-
-
 def sod3d_ladder(quick: bool) -> list[dict]:
+    from gpmtree.bench import run_scene_command
+
     rows = []
     for spacing, across in SOD3D_RUNGS["quick" if quick else "full"]:
         ov = [*sod3d_overrides(spacing, across), "output.plots=false"]
-        m, wall = _mpirun_scene(_runs() / "hydro/sod_3d_fast.toml", ov)
+        m, wall = run_scene_command(_runs() / "hydro/sod_3d_fast.toml", ov, ranks=2)
         e = m["errors"]
         rows.append({"problem": "sod_3d", "method": "GPM cons. order 1, CFL 0.3, 2 ranks", "particles": m["particles"],
                      "measured": e["measured_particles"], "wall_s": wall, "loop_s": m["wall_time_s"],
@@ -169,14 +147,18 @@ def sod3d_ladder(quick: bool) -> list[dict]:
     return rows
 
 
-def sod3d_peers() -> list[dict]:
-    """The peer's 3-D Sod points (Phantom, measured elsewhere on a machine like this one)."""
+def _peers_csv(name: str) -> list[dict]:
+    """Rows of a packaged peers' file (gpmtree/analysis/data/NAME; '#' lines are its source)."""
     from importlib.resources import files
 
-    text = (files("gpmtree.analysis") / "data" / "peers_sod3d.csv").read_text()
-    rows = csv.DictReader(line for line in text.splitlines() if not line.startswith("#"))
+    text = (files("gpmtree.analysis") / "data" / name).read_text()
+    return list(csv.DictReader(line for line in text.splitlines() if not line.startswith("#")))
+
+
+def sod3d_peers() -> list[dict]:
+    """The peer's 3-D Sod points (Phantom, measured elsewhere on a machine like this one)."""
     return [{"method": f"Phantom {r['kernel']} {r['neighbours']} (measured elsewhere)", "particles": int(r["particles"]),
-             "wall_s": float(r["wall_s"]), "error": float(r["L1_rho"])} for r in rows]
+             "wall_s": float(r["wall_s"]), "error": float(r["L1_rho"])} for r in _peers_csv("peers_sod3d.csv")]
 
 
 #: 3-D sound wave ladder (issue "Time to accuracy", target 3; runs/hydro/soundwave_3d.toml): label,
@@ -205,12 +187,8 @@ def wave3d_ladder(quick: bool) -> list[dict]:
 
 def wave3d_peers() -> list[dict]:
     """The peers' 3-D wave points (Phantom, GIZMO; measured elsewhere, without wall times)."""
-    from importlib.resources import files
-
-    text = (files("gpmtree.analysis") / "data" / "peers_sound_wave_3d.csv").read_text()
-    rows = csv.DictReader(line for line in text.splitlines() if not line.startswith("#"))
     return [{"method": f"{r['code']} {r['method']} (measured elsewhere)", "per_wavelength": int(r["per_wavelength"]),
-             "error": abs(float(r["dc_over_c"]))} for r in rows]
+             "error": abs(float(r["dc_over_c"]))} for r in _peers_csv("peers_sound_wave_3d.csv")]
 
 
 #: MHD ladders' methods: label, scheme, order, form

@@ -126,14 +126,10 @@ def errors(scene: Scene, state: State, t: float, red: Reducer) -> dict:
     out = {"kinetic": float(kin), "thermal": float(th), "potential": float(pot), "total": float(tot),
            "total_vs_t0_exact": float((tot - e0) / abs(e0))}
     if reference_applies(scene, t):
-        ref = reference_energies(scene, t)
-        mine = {"kinetic": float(kin), "thermal": float(th), "potential": float(pot)}
-        for k in ("kinetic", "thermal", "potential"):
-            out[f"{k}_ref"] = ref[k]
-        dev = {k: (mine[k] - ref[k]) / abs(e0) for k in mine}
-        for k in mine:
-            out[f"{k}_vs_ref"] = float(dev[k])
-        out["energy_vs_ref_max"] = float(max(abs(v) for v in dev.values()))
+        for k, ref in reference_energies(scene, t).items():
+            out[f"{k}_ref"] = ref
+            out[f"{k}_vs_ref"] = (out[k] - ref) / abs(e0)
+        out["energy_vs_ref_max"] = max(abs(out[f"{k}_vs_ref"]) for k in ("kinetic", "thermal", "potential"))
     return out
 
 
