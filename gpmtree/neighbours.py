@@ -16,8 +16,9 @@ Validity check (sufficient): for any vector u, every pair's separation changed b
 sources), so the list holds while h_i + 2 (d + margin) <= R_i for every particle, with d that
 maximum for u the centre of the displacements' bounding box over all ranks (at most the largest
 displacement, u = 0; half of it when the gas moves one way, as behind a shock) and the margin
-covering the coming step's motion relative to the centre of the velocities' box.  The build's positions and radii are store fields (``list_pos0``,
-``list_radius``), so they travel with the particles and into checkpoints.
+covering the coming step's motion relative to the centre of the velocities' box.  The build's
+positions and radii are store fields (``list_pos0``, ``list_radius``), so they travel with the
+particles and into checkpoints.
 """
 
 from __future__ import annotations

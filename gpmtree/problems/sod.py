@@ -90,7 +90,6 @@ def _equal_mass(scene: Scene) -> bool:
     return scene["scheme"]["name"] == "sph" or scene["problem"]["layout"] == "equal_mass"
 
 
-
 def _equal_mass_lattices(scene: Scene):
     """Equal-mass lattices: the right half coarser by (rho_L/rho_R)^(1/d) per axis."""
     origin, box = _check_box(scene)
@@ -142,8 +141,7 @@ def initial_conditions(scene: Scene, start: int = 0, stop: int | None = None) ->
     left = pos[0] < 0.0
     rho = np.where(left, rl, rr)
     p = np.where(left, pl, pr)
-    f = scene["problem"]["fixed"]
-    fixed = np.abs(pos[0]) >= f if f > 0.0 else None
+    fixed = np.abs(pos[0]) >= scene["problem"]["fixed"] if fixed_particles(scene) else None
     return Setup(pos, vol, rho, np.zeros_like(pos, order="F"), p / ((g - 1.0) * rho), fixed=fixed)
 
 
@@ -170,7 +168,7 @@ def errors(scene: Scene, state: State, t: float, red: Reducer | None = None) -> 
            "e_L1": float(sums[3] / cnt), "measured_particles": int(sums[4]),
            "rho_L1_volume": float(sums[5] / max(sums[6], 1e-300))}
     if t > 0.0:
-        out.update(_l1_shares(scene, x[0], np.abs(state.rho[m] - ref["rho"]), state.h[m], t, cnt, red))
+        out.update(_l1_shares(scene, x[0], drho, state.h[m], t, cnt, red))
     if state.pos.shape[0] > 1:
         w = 2.0 * scene["problem"]["measure"]
         out["rho_scatter_redundant"] = redundant_scatter(x[0], state.rho[m], scene["problem"]["bins"], -0.5 * w, w,
