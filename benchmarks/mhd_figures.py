@@ -13,9 +13,10 @@
 * stability: a uniform field at rest on pseudo-random particles (runs/mhd/uniform_field.toml),
   beta = 10, 1, 0.1, GPM gradient, conservative and balanced conservative forms, SPMHD without
   and with the Borve term,
-  to t = --stability-t (default 10 sound crossings of the box; the issue asks 100: the gradient
-  form's state is exactly the initial one at every step, and the others have gone unstable or
-  saturated long before; --quick: t = 2): |b - b0|/b0 and E_kin/E_th against time.
+  to t = --stability-t sound crossings of the box (default 100, the issue's; --quick: t = 2):
+  |b - b0|/b0 and E_kin/E_th against time; stability_random: the same on uniformly random
+  particles (the strict CFL on each particle's volume side, time.cfl_length = "volume": the
+  nearest-neighbour length of a random set would cost 4x the steps for nothing at rest).
 Each writes a PNG and a JSON of the measured figures.
 """
 
@@ -103,48 +104,63 @@ def fig10(out: Path, quick: bool) -> dict:
     return res
 
 
-STABILITY_T = [10.0]
+STABILITY_T = [100.0]
+RESUME = [False]
+#: a run whose step collapses (particles pairing: SPMHD's tensile instability) stops here, at the
+#: t it reached (recorded as t_reached, stopped = "max_steps"); a stable run needs 36 000-52 000
+MAX_STEPS = 200_000
 
 
-def stability(out: Path, quick: bool) -> dict:
+def stability(out: Path, quick: bool, name: str = "stability", extra: tuple[str, ...] = (),
+              particles: str = "pseudo-random") -> dict:
     methods = (("GPM gradient", []), ("GPM conservative", ["scheme.form=conservative"]),
                ("GPM balanced", ["scheme.form=conservative", "scheme.balance=true"]),
                ("SPMHD", ["scheme.name=sph", "scheme.order=1"]),
                ("SPMHD + Borve", ["scheme.name=sph", "scheme.order=1", "mhd.tensile_correction=borve"]))
     t_end = 2.0 if quick else STABILITY_T[0]
     times = [t for t in (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0) if t < t_end]
-    res: dict = {}
+    methods = tuple((label, [*extra, *ov]) for label, ov in methods)
+    path = out / f"{name}.json"
+    res: dict = json.loads(path.read_text()) if RESUME[0] and path.exists() else {}
     fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), sharex=True)
     for j, beta in enumerate((10.0, 1.0, 0.1)):
         for label, ov in methods:
             key = f"{label}, beta {beta:g}"
-            try:
-                sim, m = run_scene(RUNS / "mhd/uniform_field.toml",
-                                   [f"problem.beta={beta}", f"time.t_end={t_end}",
-                                    f"output.times=[{','.join(map(str, times))}]", "output.plots=false", *ov])
-            except Exception as e:   # an unstable run stops with InstabilityError: record it
-                res[key] = {"failed": str(e)}
-                print(f"  stability {key}: failed ({e})", flush=True)
+            if key not in res:
+                try:
+                    sim, m = run_scene(RUNS / "mhd/uniform_field.toml",
+                                       [f"problem.beta={beta}", f"time.t_end={t_end}", f"time.max_steps={MAX_STEPS}",
+                                        f"output.times=[{','.join(map(str, times))}]", "output.plots=false", *ov])
+                except Exception as e:   # an unstable run stops with InstabilityError: record it
+                    res[key] = {"failed": str(e)}
+                    print(f"  stability {key}: failed ({e})", flush=True)
+                    path.write_text(json.dumps(res, indent=2))
+                    continue
+                errs = m["errors_at_outputs"]
+                res[key] = {"t": [r["t"] for r in errs], "db_rms": [r["db_rms"] for r in errs],
+                            "ekin_over_eth": [r["ekin_over_eth"] for r in errs], "wall_s": m["wall_time_s"],
+                            "steps": m["steps"], "t_reached": sim.t, "stopped": sim.rs.stopped}
+            elif "failed" in res[key]:
                 continue
-            errs = m["errors_at_outputs"]
-            ts = [r["t"] for r in errs]
-            res[key] = {"t": ts, "db_rms": [r["db_rms"] for r in errs],
-                        "ekin_over_eth": [r["ekin_over_eth"] for r in errs], "wall_s": m["wall_time_s"]}
+            ts = res[key]["t"]
             axes[0, j].semilogy(ts, np.maximum(res[key]["db_rms"], 1e-17), "o-", label=label)
             axes[1, j].semilogy(ts, np.maximum(res[key]["ekin_over_eth"], 1e-34), "o-", label=label)
             print(f"  stability {key}: final db_rms {res[key]['db_rms'][-1]:.3e}, "
                   f"E_kin/E_th {res[key]['ekin_over_eth'][-1]:.3e}", flush=True)
+            path.write_text(json.dumps(res, indent=2))   # kept if the session stops
         axes[0, j].set_title(f"beta = {beta:g}", fontsize=9)
         axes[1, j].set_xlabel("t (sound crossings of the box)")
+        for ax in axes[:, j]:
+            ax.set_xscale("log")
     axes[0, 0].set_ylabel("|b - b0| / b0 (rms)")
     axes[1, 0].set_ylabel("E_kin / E_th")
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle("uniform field at rest, 24^2 pseudo-random particles (exact: 0; GPM gradient "
+    fig.suptitle(f"uniform field at rest, 24^2 {particles} particles (exact: 0; GPM gradient "
                  "form: exactly 0, drawn at 1e-17)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "stability.png", dpi=120)
+    fig.savefig(out / f"{name}.png", dpi=120)
     plt.close(fig)
-    (out / "stability.json").write_text(json.dumps(res, indent=2))
+    (out / f"{name}.json").write_text(json.dumps(res, indent=2))
     return res
 
 
@@ -163,6 +179,9 @@ FIGURES = {
                                       angles=(45.0,), crossings=1.0),
     "fig10": fig10,
     "stability": stability,
+    "stability_random": lambda out, q: stability(
+        out, q, "stability_random", ("particles.arrangement=random", "time.cfl_mode=strict",
+                                     "time.cfl_length=volume"), "uniformly random"),
 }
 
 
@@ -171,9 +190,11 @@ def main() -> None:
     ap.add_argument("--out", default="reports/mhd")
     ap.add_argument("--only", default=",".join(FIGURES))
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--stability-t", type=float, default=10.0)
+    ap.add_argument("--stability-t", type=float, default=100.0)
+    ap.add_argument("--resume", action="store_true", help="stability: keep the runs already in the JSON")
     args = ap.parse_args()
     STABILITY_T[0] = args.stability_t
+    RESUME[0] = args.resume
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for name in args.only.split(","):

@@ -570,6 +570,15 @@ contains
   !> the fit has second derivatives): dv/dt += nu lap v, db/dt += eta lap b, with the heating that
   !> keeps the total energy, de/dt += nu |grad v|^2 + eta |grad b|^2/(4 pi rho) (the dissipation
   !> rates of the two terms in a periodic box: int v.lap v = -int |grad v|^2).
+  !> Residual stabilisation of that Laplacian (lstab = gamma > 0; beyond the paper): the
+  !> least-squares Laplacian has positive eigenvalues on modes the fit cannot represent
+  !> (+0.47/h^2 on the lattice, +0.2/h^2 on pseudo-random particles at order 2: the paper's
+  !> "slowly growing instability" of real viscosity, at rate ~0.5 nu/h^2), so the field also
+  !> relaxes toward its fitted value, dv/dt += gamma nu/h^2 (vhat - v), db/dt += gamma eta/h^2
+  !> (bhat - b), with the fit damping's heating (each particle's total energy kept).  vhat - v is
+  !> O((kh)^(order+2)) on a resolved field, so the rate of a resolved wave changes at O((kh)^2)
+  !> relative (5e-4 at k h = 0.63, gamma = 1), while gamma >= 0.5 leaves no growing mode on the
+  !> lattice, pseudo-random or random particles (README "Explicit viscosity and resistivity").
   !> Balsara switch (vswitch = 1; Balsara 1995, as in Phantom and GADGET-2): the viscous pressure's
   !> force and heating at particle i are scaled by f_i = |div v|/(|div v| + |curl v| + 1e-4 c_i/h_i)
   !> from the fitted velocity gradient, so that shear (a vortex) is not damped; vswitch = 0 is the
@@ -583,8 +592,8 @@ contains
   !> represent is damped at O(g): the modes through which the fitted (non-antisymmetric)
   !> gradient grows on disordered particles.  cdamp = 0 is the paper's scheme.
   subroutine gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
-                       indices, nrow, rows, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, acc, drho, de, &
-                       divv, db, divb, snn, vrel, nneigh, nfall, nfail)
+                       indices, nrow, rows, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, lstab, acc, drho, &
+                       de, divv, db, divb, snn, vrel, nneigh, nfall, nfail)
     integer, intent(in) :: ndim, ntot, nloc, order, nbf, vswitch, nrow
     integer(i4), intent(in) :: rows(nrow)
     integer(i8), intent(in) :: nnz
@@ -592,7 +601,7 @@ contains
     real(dp), intent(in) :: wcut, b(nbf, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
-    real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta, cdamp
+    real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta, cdamp, lstab
     real(dp), intent(out) :: acc(ndim, nrow), drho(nrow), de(nrow), divv(nrow), snn(nrow), vrel(nrow)
     real(dp), intent(out) :: db(nbf, nrow), divb(nrow)
     integer(i4), intent(out) :: nneigh(nrow)
@@ -738,6 +747,18 @@ contains
           db(d, kr) = db(d, kr) + eta*2.0_dp*sum(coef(nb1 + 1:nb1 + ndim, ib + d))/(hi*hi)
           de(kr) = de(kr) + eta*sum(coef(2:1 + ndim, ib + d)**2)/(4.0_dp*pi*rho(i)*hi*hi)
         end do
+        if (lstab > 0.0_dp) then   ! coef(1, .) = fitted value - own value
+          g = lstab*nu/(hi*hi)
+          do d = 1, ndim
+            acc(d, kr) = acc(d, kr) + g*coef(1, 2 + d)
+            de(kr) = de(kr) - g*vel(d, i)*coef(1, 2 + d)
+          end do
+          g = lstab*eta/(hi*hi)
+          do d = 1, nbf
+            db(d, kr) = db(d, kr) + g*coef(1, ib + d)
+            de(kr) = de(kr) - g*b(d, i)*coef(1, ib + d)/(4.0_dp*pi*rho(i))
+          end do
+        end if
       end if
       if (cdamp > 0.0_dp .and. uo > 0) then   ! coef(1, .) = fitted value - own value
         b2 = 0.0_dp

@@ -89,10 +89,12 @@ class Simulation:
                                   sc["fit_damping"])
         self.physics = select_physics(scene)  # one module per kind (MHD, gravity), "none" when off
         self.mhd = next(m for m in self.physics if m.kind == "mhd")
-        ds = scene["dissipation"] if ph["dissipation"] == "explicit" else {"viscosity": 0.0, "resistivity": 0.0}
+        ds = (scene["dissipation"] if ph["dissipation"] == "explicit"
+              else {"viscosity": 0.0, "resistivity": 0.0, "residual_rate": 0.0})
         self.phys = Physics(ph["gamma"], ph["alpha"], ph["beta"], ph["epsilon"], mhd=self.mhd.active,
                             tensile_correction=str(scene["mhd"]["tensile_correction"]),
                             nu=float(ds["viscosity"]), eta=float(ds["resistivity"]),
+                            residual_rate=float(ds["residual_rate"]),
                             viscosity_switch=str(ph["viscosity_switch"]),
                             isothermal=ph["eos"] == "isothermal")
         #: isothermal: the specific energy every particle holds, u = c^2/(gamma - 1) (P = rho c^2)

@@ -113,12 +113,13 @@ def _optional(name: str, a: np.ndarray | None, ntot: int) -> np.ndarray:
 def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, beta, eps,
               rcond_min: float = RCOND_MIN, weight: str = "gaussian", b: np.ndarray | None = None,
               nu: float = 0.0, eta: float = 0.0, balsara: bool = False, fit_damping: float = 0.0,
-              rows: np.ndarray | None = None) -> HydroRates:
+              residual_rate: float = 0.0, rows: np.ndarray | None = None) -> HydroRates:
     """GPM (M)HD in the paper's gradient form (eqs. 6-9, 14-17 of Maron & Howes 2003); b (ndim,
     ntot) in Gaussian units adds the Lorentz force and the induction; nu, eta the explicit
     viscosity and resistivity of sec. 3.2.2 (order >= 2); balsara scales the artificial viscosity
     by the Balsara switch; fit_damping relaxes v and b toward their fitted values at the rate
-    fit_damping * v_sig/h (see fortran/gpm.f90).  rows (int32, 0-based local indices): only those
+    fit_damping * v_sig/h; residual_rate = gamma stabilises the explicit Laplacian by the same
+    relaxation at gamma nu/h^2 for v and gamma eta/h^2 for b (see fortran/gpm.f90).  rows (int32, 0-based local indices): only those
     particles (the active ones of individual time steps), with compact outputs (column k is
     particle rows[k]); None: every local particle."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
@@ -130,9 +131,9 @@ def gpm_hydro(order, pos, vel, mass, rho, pres, cs, h, offsets, indices, alpha, 
     common = (order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bf, offsets, indices)
     tail = (alpha, beta, eps, rcond_min, nu, eta, int(bool(balsara)), fit_damping)
     if rows is None:
-        out = _k.gpm_hydro_api(*common, *tail)
+        out = _k.gpm_hydro_api(*common, *tail, lstab=residual_rate)
     else:
-        out = _k.gpm_hydro_rows_api(*common, _rows1(rows), *tail)
+        out = _k.gpm_hydro_rows_api(*common, _rows1(rows), *tail, lstab=residual_rate)
     acc, drho, de, _divv, db, divb, snn, vrel, nn, nfall, nfail = out
     mhd = b is not None
     return HydroRates(acc, drho, de, snn, vrel, nn, int(nfall), int(nfail), db if mhd else None,

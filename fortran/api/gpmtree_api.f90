@@ -34,7 +34,7 @@ end subroutine gpm_fit_api
 
 subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, &
                          indices, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, acc, drho, de, divv, db, &
-                         divb, snn, vrel, nneigh, nfall, nfail)
+                         divb, snn, vrel, nneigh, nfall, nfail, lstab)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro
   implicit none
@@ -45,6 +45,8 @@ subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs,
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta, cdamp
+  real(dp), intent(in) :: lstab   ! last and optional (default 0): older callers keep their arguments
+  !f2py real(dp), optional, intent(in) :: lstab = 0.0
   real(dp), intent(out) :: acc(ndim, nloc), drho(nloc), de(nloc), divv(nloc), snn(nloc), vrel(nloc)
   real(dp), intent(out) :: db(nbf, nloc), divb(nloc)
   integer(i4), intent(out) :: nneigh(nloc)
@@ -54,14 +56,14 @@ subroutine gpm_hydro_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs,
   allocate (rows(nloc))
   rows = [(i, i = 1, nloc)]
   call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, indices, &
-                 nloc, rows, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, acc, drho, de, divv, db, divb, &
-                 snn, vrel, nneigh, nfall, nfail)
+                 nloc, rows, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, lstab, acc, drho, de, divv, db, &
+                 divb, snn, vrel, nneigh, nfall, nfail)
 end subroutine gpm_hydro_api
 
 !> gpm_hydro_api for the local particles rows(1:nrow) only (1-based; compact outputs)
 subroutine gpm_hydro_rows_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, &
                               offsets, indices, nrow, rows, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, &
-                              acc, drho, de, divv, db, divb, snn, vrel, nneigh, nfall, nfail)
+                              acc, drho, de, divv, db, divb, snn, vrel, nneigh, nfall, nfail, lstab)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro
   implicit none
@@ -73,13 +75,15 @@ subroutine gpm_hydro_rows_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps, rcond_min, nu, eta, cdamp
+  real(dp), intent(in) :: lstab   ! last and optional (default 0): older callers keep their arguments
+  !f2py real(dp), optional, intent(in) :: lstab = 0.0
   real(dp), intent(out) :: acc(ndim, nrow), drho(nrow), de(nrow), divv(nrow), snn(nrow), vrel(nrow)
   real(dp), intent(out) :: db(nbf, nrow), divb(nrow)
   integer(i4), intent(out) :: nneigh(nrow)
   integer, intent(out) :: nfall, nfail
   call gpm_hydro(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbf, b, nnz, offsets, indices, &
-                 nrow, rows, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, acc, drho, de, divv, db, divb, &
-                 snn, vrel, nneigh, nfall, nfail)
+                 nrow, rows, alpha, beta, eps, rcond_min, nu, eta, vswitch, cdamp, lstab, acc, drho, de, divv, db, &
+                 divb, snn, vrel, nneigh, nfall, nfail)
 end subroutine gpm_hydro_rows_api
 
 subroutine sph_density_api(ndim, ntot, nloc, pos, mass, h, nnz, offsets, indices, rho, nneigh)

@@ -41,7 +41,7 @@ class GPM(Scheme):
                                  nl.offsets, nl.indices, phys.alpha, phys.beta, phys.epsilon,
                                  weight=self.weight, b=p.b if phys.mhd else None, nu=phys.nu, eta=phys.eta,
                                  balsara=phys.viscosity_switch == "balsara", fit_damping=self.fit_damping,
-                                 rows=rows)
+                                 residual_rate=phys.residual_rate, rows=rows)
 
 
 @dataclass

@@ -120,13 +120,24 @@ def test_orszag_tang_conserves_energy_and_symmetry(scene, overrides):
 def test_explicit_dissipation_decays_the_wave(field, arrangement):
     # three e-folds (t = 0.76 for D = 0.1, k = 2 pi); measured amplitude errors: +0.020 per e-fold
     # on the lattice (the second-order fit's Laplacian at k h = 0.63 is 2 % short), +0.05 at three
-    # e-folds on pseudo-random particles, where the noise then grows: beyond five e-folds the
-    # wave's amplitude departs without bound (the paper's "slowly growing instability", README)
+    # e-folds on pseudo-random particles
     _, m = run_scene("mhd/diffusion.toml", f"problem.field={field}", f"particles.arrangement={arrangement}",
                      "time.t_end=0.76", "output.times=[]", "output.plots=false")
     e = m["errors"]
     assert abs(e["efolds"] - 3.0) < 0.01
     assert 0.0 < e["decay_rel"] < 0.08, e
+
+
+def test_residual_rate_keeps_ten_efolds_on_pseudorandom_particles():
+    # the least-squares Laplacian alone grows on disordered particles (+0.2 nu/h^2: amplitude x85
+    # at ten e-folds, the semi-discrete operator's figure; tests/unit/test_explicit_laplacian.py);
+    # with the default dissipation.residual_rate = 1 the wave keeps decaying: measured +0.30 at
+    # ten e-folds at this k h = 0.63 (the fit's (kh)^2 error and the noise the random sampling leaves)
+    _, m = run_scene("mhd/diffusion.toml", "particles.arrangement=pseudorandom", "dissipation.diffusion_cfl=0.5",
+                     "output.times=[]", "output.plots=false")
+    e = m["errors"]
+    assert abs(e["efolds"] - 10.0) < 0.01
+    assert 0.0 < e["decay_rel"] < 0.4, e
 
 
 def test_balsara_switch_spares_the_vortex():
