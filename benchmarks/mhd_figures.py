@@ -17,6 +17,11 @@
   |b - b0|/b0 and E_kin/E_th against time; stability_random: the same on uniformly random
   particles (the strict CFL on each particle's volume side, time.cfl_length = "volume": the
   nearest-neighbour length of a random set would cost 4x the steps for nothing at rest).
+* diffusion: the decaying shear wave of v (runs/mhd/diffusion.toml, ten e-folds) on the lattice
+  and on pseudo-random particles at 32 x 8, 64 x 16 and 128 x 16 (h = 3.2 spacings, k h = 0.63,
+  0.31, 0.16), with the default dissipation.residual_rate = 1, the paper's Laplacian alone
+  (residual_rate = 0, capped at 20 000 steps: its growing noise shrinks the step), and b at
+  128 x 16; diffusion_cfl 0.5.
 Each writes a PNG and a JSON of the measured figures.
 """
 
@@ -164,6 +169,41 @@ def stability(out: Path, quick: bool, name: str = "stability", extra: tuple[str,
     return res
 
 
+def diffusion(out: Path, quick: bool) -> dict:
+    ladder = {32: ["particles.n=[32,8]"],
+              64: ["particles.n=[64,16]", "smoothing.h=0.05"],
+              128: ["particles.n=[128,16]", "domain.box=[1.0,0.125]", "smoothing.h=0.025"]}
+    cases = [(f"{arr} {n}", arr, n, []) for arr in ("lattice", "pseudorandom") for n in (32, 64, 128)
+             if not quick or n < 128]
+    cases += [(f"{arr} {n}, residual_rate 0", arr, n, ["dissipation.residual_rate=0", "time.max_steps=20000"])
+              for arr in ("lattice", "pseudorandom") for n in ((32, 64) if not quick else (32,))]
+    if not quick:
+        cases += [("lattice 128, field b", "lattice", 128, ["problem.field=b"])]
+    res: dict = {}
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, arr, n, ov in cases:
+        sim, m = run_scene(RUNS / "mhd/diffusion.toml",
+                           [f"particles.arrangement={arr}", "dissipation.diffusion_cfl=0.5", "output.plots=false",
+                            *ladder[n], *ov])
+        errs = m["errors_at_outputs"]
+        res[label] = {"efolds": [r["efolds"] for r in errs], "decay_rel": [r["decay_rel"] for r in errs],
+                      "steps": m["steps"], "wall_s": m["wall_time_s"], "t_reached": sim.t}
+        ax.semilogy(res[label]["efolds"], np.maximum(np.abs(res[label]["decay_rel"]), 1e-6),
+                    "o-" if not ov else "x--", label=label)
+        print(f"  diffusion {label}: decay_rel at {res[label]['efolds'][-1]:.2f} e-folds "
+              f"{res[label]['decay_rel'][-1]:+.4f}, {m['steps']} steps, {m['wall_time_s']:.0f} s", flush=True)
+        (out / "diffusion.json").write_text(json.dumps(res, indent=2))
+    ax.axhline(0.02, color="k", lw=0.8, ls=":")
+    ax.set_xlabel("e-folds D k^2 t")
+    ax.set_ylabel("|amplitude / exp(-D k^2 t) - 1|")
+    ax.legend(fontsize=7)
+    ax.set_title("decaying shear wave, GPM order 2 explicit viscosity (target: 2 % at 10 e-folds)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "diffusion.png", dpi=120)
+    plt.close(fig)
+    return res
+
+
 FIGURES = {
     "fig7": lambda out, q: fig7(out, q),
     "fig7_64": lambda out, q: fig7(out, q, "fig7_64", ("particles.n=[64,10,10]", "smoothing.h=0.0254"),
@@ -179,6 +219,7 @@ FIGURES = {
                                       angles=(45.0,), crossings=1.0),
     "fig10": fig10,
     "stability": stability,
+    "diffusion": diffusion,
     "stability_random": lambda out, q: stability(
         out, q, "stability_random", ("particles.arrangement=random", "time.cfl_mode=strict",
                                      "time.cfl_length=volume"), "uniformly random"),
