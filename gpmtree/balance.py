@@ -28,9 +28,11 @@ from gpmtree.neighbours import NeighbourList
 from gpmtree.parallel.reduce import exact_sums
 from gpmtree.particles import Particles
 
-#: relative 2-norm residual at which the solve stops (the residual force of a uniform pressure P is
-#: P (R - L lam)_k: at 1e-12 of |R| it is ~1e-13 P V/h, below the rest of the round-off)
-TOLERANCE = 1.0e-12
+#: relative 2-norm residual at which the solve stops.  The residual force of a uniform pressure P
+#: is P (R - L lam)_k; measured on 400 random particles (tests/unit/test_balance.py): at 1e-12 of
+#: |R| it is 6e-12 to 1.4e-11 P/(rho h), at 1e-14 2e-14 to 9e-14, at 1e-15 2e-14 to 4e-14 (the
+#: round-off of the force's sum over the pairs), for 2-3 iterations more per decade (~10 %)
+TOLERANCE = 1.0e-14
 MAX_ITERATIONS = 2000
 
 

@@ -61,9 +61,9 @@ def test_uniform_state_exerts_no_force(rng, ndim, order):
                                          EPS, b=b, lam=lam)
     # plain: the zeroth-order error, O(1) in P/(rho h) on random particles (measured 0.1-1)
     assert np.max(np.abs(plain.acc)) > 1e-2 * scale
-    # balanced: round-off; the solve's 1e-12 residual in |R| and the sums of O(100) terms of
-    # O(P V/h) bound the force by ~1e-11 P/(rho h)
-    assert np.max(np.abs(bal.acc)) < 1e-10 * scale * max(1.0, float(np.max(np.sum(b * b, axis=0))))
+    # balanced: round-off; with the solve's 1e-14 residual in |R| measured 2e-14 to 9e-14 P/(rho h)
+    # for P alone (the sums over O(100) pairs of O(P V/h) terms: the floor is 2e-14 to 4e-14)
+    assert np.max(np.abs(bal.acc)) < 3e-13 * scale * max(1.0, float(np.max(np.sum(b * b, axis=0))))
     assert not np.any(bal.db)                             # uniform b, v = 0: no induction
 
 
