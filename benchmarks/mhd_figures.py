@@ -15,8 +15,9 @@
   and with the Borve term,
   to t = --stability-t sound crossings of the box (default 100, the issue's; --quick: t = 2):
   |b - b0|/b0 and E_kin/E_th against time; stability_random: the same on uniformly random
-  particles (the strict CFL on each particle's volume side, time.cfl_length = "volume": the
-  nearest-neighbour length of a random set would cost 4x the steps for nothing at rest).
+  particles (the scene's strict CFL on each particle's volume side, time.cfl_length = "volume":
+  the nearest separation of a random set, or of particles an unstable method pairs, would
+  shrink every step).
 * diffusion: the decaying shear wave of v (runs/mhd/diffusion.toml, ten e-folds) on the lattice
   and on pseudo-random particles at 32 x 8, 64 x 16 and 128 x 16 (h = 3.2 spacings, k h = 0.63,
   0.31, 0.16), with the default dissipation.residual_rate = 1, the paper's Laplacian alone
@@ -220,9 +221,8 @@ FIGURES = {
     "fig10": fig10,
     "stability": stability,
     "diffusion": diffusion,
-    "stability_random": lambda out, q: stability(
-        out, q, "stability_random", ("particles.arrangement=random", "time.cfl_mode=strict",
-                                     "time.cfl_length=volume"), "uniformly random"),
+    "stability_random": lambda out, q: stability(out, q, "stability_random", ("particles.arrangement=random",),
+                                                 "uniformly random"),
 }
 
 
