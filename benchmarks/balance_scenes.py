@@ -29,7 +29,8 @@ SCENES = {
     "orszag_tang_2d": ("mhd/orszag_tang_2d.toml", ["particles.n=[64,64]", "smoothing.h=0.046875", "output.times=[]"],
                        ("total_rel", "kinetic_over_initial", "magnetic_over_initial", "density_symmetry")),
 }
-FORMS = {"gradient": ["scheme.form=gradient"], "conservative": ["scheme.form=conservative"],
+FORMS = {"gradient": ["scheme.form=gradient", "scheme.balance=false"],
+         "conservative": ["scheme.form=conservative", "scheme.balance=false"],
          "balanced": ["scheme.form=conservative", "scheme.balance=true"]}
 #: the forms each scene is run in (the shock scenes' gradient form is unstable: README "MHD")
 RUN_FORMS = {"fig6": ("gradient", "conservative", "balanced"), "sod_2d": ("conservative", "balanced"),

@@ -75,6 +75,21 @@ def test_uniform_field_on_the_conservative_form_plain_and_balanced():
     assert out["true"]["db_max"] < 1e-10 and out["true"]["v_rms"] < 1e-10, out
 
 
+def test_plain_conservative_form_is_unstable_on_the_lattice_at_low_beta():
+    # on the lattice the plain conservative form is force-free (R = 0), but a displaced particle
+    # feels the uniform Maxwell stress through R != 0 and the tension pulls it further: growth
+    # from round-off at ~v_A/h (measured |b - b0|/b0 8e-7 at t = 0.5, 0.93 at t = 1, beta = 0.1;
+    # the Brio-Wu right state at 800 x 20 dies of it); the balanced form stays at rest
+    out = {}
+    for bal in ("false", "true"):
+        _, m = run_scene("mhd/uniform_field.toml", "particles.arrangement=lattice", "problem.beta=0.1",
+                         "scheme.form=conservative", f"scheme.balance={bal}", "time.t_end=1.0", "output.times=[]",
+                         "output.plots=false")
+        out[bal] = m["errors"]
+    assert out["false"]["db_rms"] > 0.1, out
+    assert out["true"]["db_max"] < 1e-10 and out["true"]["v_rms"] < 1e-10, out
+
+
 def test_vortex_winds_the_field_as_the_kinematic_solution():
     # 32^2 pseudo-random particles as in fig. 10, a tenth of a turn of the core; no artificial
     # viscosity: with the paper's alpha = 0.05 the shear flow loses 11 % of its kinetic energy
