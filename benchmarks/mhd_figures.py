@@ -112,6 +112,7 @@ def fig10(out: Path, quick: bool) -> dict:
 
 STABILITY_T = [100.0]
 RESUME = [False]
+PLOT_ONLY = [False]
 #: a run whose step collapses (particles pairing: SPMHD's tensile instability) stops here, at the
 #: t it reached (recorded as t_reached, stopped = "max_steps"); a stable run needs 36 000-52 000
 MAX_STEPS = 200_000
@@ -132,6 +133,8 @@ def stability(out: Path, quick: bool, name: str = "stability", extra: tuple[str,
     for j, beta in enumerate((10.0, 1.0, 0.1)):
         for label, ov in methods:
             key = f"{label}, beta {beta:g}"
+            if key not in res and PLOT_ONLY[0]:
+                continue
             if key not in res:
                 try:
                     sim, m = run_scene(RUNS / "mhd/uniform_field.toml",
@@ -233,9 +236,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--stability-t", type=float, default=100.0)
     ap.add_argument("--resume", action="store_true", help="stability: keep the runs already in the JSON")
+    ap.add_argument("--plot-only", action="store_true", help="stability: draw the JSON's runs, run none")
     args = ap.parse_args()
     STABILITY_T[0] = args.stability_t
-    RESUME[0] = args.resume
+    RESUME[0] = args.resume or args.plot_only
+    PLOT_ONLY[0] = args.plot_only
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for name in args.only.split(","):
