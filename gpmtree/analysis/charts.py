@@ -334,7 +334,7 @@ CHARTS = {  # name: ladder, title, error label
     "sod": (sod_ladder, "Sod tube (2-D, t = 0.2)", "mean L1(rho) per particle"),
     "sod_3d": (sod3d_ladder, "Sod tube (3-D, t = 0.2, 2 ranks)", "mean L1(rho) per particle"),
     "soundwave_3d": (wave3d_ladder, "Linear sound wave (3-D lattice, 58 neighbours, t = 1)", "|omega/k - c_s| / c_s"),
-    "mhd_wave": (mhd_wave_ladder, "Fast MHD wave at 45 deg (3-D lattice, t = 0.5)", "|phase speed error|"),
+    "mhd_wave": (mhd_wave_ladder, "Fast MHD wave at 45 deg (3-D pseudo-random, t = 0.5)", "|phase speed error|"),
     "vortex": (vortex_ladder, "Magnetized vortex (2-D, pseudo-random)", "rms |b - b_exact| / b0"),
     "collapse": (collapse_ladder, "Isothermal collapse in the eq.-19 well (3-D box)",
                  "max shell error of rho vs equilibrium"),
