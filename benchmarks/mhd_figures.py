@@ -131,7 +131,7 @@ def stability(out: Path, quick: bool, name: str = "stability", extra: tuple[str,
     res: dict = json.loads(path.read_text()) if RESUME[0] and path.exists() else {}
     fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), sharex=True)
     for j, beta in enumerate((10.0, 1.0, 0.1)):
-        for label, ov in methods:
+        for im, (label, ov) in enumerate(methods):
             key = f"{label}, beta {beta:g}"
             if key not in res and PLOT_ONLY[0]:
                 continue
@@ -149,11 +149,13 @@ def stability(out: Path, quick: bool, name: str = "stability", extra: tuple[str,
                 res[key] = {"t": [r["t"] for r in errs], "db_rms": [r["db_rms"] for r in errs],
                             "ekin_over_eth": [r["ekin_over_eth"] for r in errs], "wall_s": m["wall_time_s"],
                             "steps": m["steps"], "t_reached": sim.t, "stopped": sim.rs.stopped}
-            elif "failed" in res[key]:
+            elif "failed" in res[key]:   # marked where it stopped
+                axes[0, j].axvline(float(res[key]["failed"].split("t = ")[1].split(",")[0]), color=f"C{im}",
+                                   ls="--", lw=1.0, label=f"{label}: unstable here")
                 continue
             ts = res[key]["t"]
-            axes[0, j].semilogy(ts, np.maximum(res[key]["db_rms"], 1e-17), "o-", label=label)
-            axes[1, j].semilogy(ts, np.maximum(res[key]["ekin_over_eth"], 1e-34), "o-", label=label)
+            axes[0, j].semilogy(ts, np.maximum(res[key]["db_rms"], 1e-17), "o-", color=f"C{im}", label=label)
+            axes[1, j].semilogy(ts, np.maximum(res[key]["ekin_over_eth"], 1e-34), "o-", color=f"C{im}", label=label)
             print(f"  stability {key}: final db_rms {res[key]['db_rms'][-1]:.3e}, "
                   f"E_kin/E_th {res[key]['ekin_over_eth'][-1]:.3e}", flush=True)
             path.write_text(json.dumps(res, indent=2))   # kept if the session stops
