@@ -206,8 +206,7 @@ class TimeBins:
                 a = np.sqrt(np.sum(p.acc[:, rows] ** 2, axis=0))
                 dt = np.minimum(dt, self.acc_factor * np.sqrt(p.h[rows] / a))
         for m in sim.physics:
-            lim = m.particle_timestep(sim, rows) if m.per_particle_step else sim.global_limits[m.kind]
-            dt = np.minimum(dt, lim)
+            dt = np.minimum(dt, m.particle_timestep(sim, rows))
         return dt
 
     def steps(self, sim: "Simulation", rows: np.ndarray, tau: int) -> np.ndarray:

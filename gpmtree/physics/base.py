@@ -79,10 +79,11 @@ class PhysicsModule:
         """A step limit of this physics' own (collective), or inf."""
         return float("inf")
 
-    def particle_timestep(self, sim: "Simulation", rows: np.ndarray) -> np.ndarray:
-        """Individual time steps: this physics' step limit of the local particles ``rows``
-        (not collective; only where ``per_particle_step``)."""
-        raise NotImplementedError(f"{type(self).__name__} has one step limit for all (timestep)")
+    def particle_timestep(self, sim: "Simulation", rows: np.ndarray) -> np.ndarray | float:
+        """Individual time steps: this physics' step limit of the local particles ``rows`` (not
+        collective).  Here the one limit for all, ``timestep``'s, which the driver reduced once per
+        substep into ``sim.global_limits``; physics with ``per_particle_step`` override it."""
+        return sim.global_limits[self.kind]
 
     def add_rates(self, sim: "Simulation") -> None:
         """Add this physics' rates to the store's rate fields after the scheme's (additive
