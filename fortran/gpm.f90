@@ -612,7 +612,7 @@ contains
     integer, allocatable :: jl(:)
     real(dp), allocatable :: w(:), r2l(:), df(:, :), p(:, :), wp(:, :), rsl(:), csl(:), vdl(:)
     real(dp) :: coef(nbx, ldf), rc, hi, dd, vdotr, qij, qbar, r2min, dv2, soft2, wsum, lor, s, fq, dv, cv
-    real(dp) :: g, b2
+    real(dp) :: g, gv, gb, b2
 
     if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro: nbf must be 0 or ndim"
     nf = ndim + 2 + nbf  ! fields: P, q, v_1..v_ndim, b_1..b_nbf
@@ -747,32 +747,32 @@ contains
           db(d, kr) = db(d, kr) + eta*2.0_dp*sum(coef(nb1 + 1:nb1 + ndim, ib + d))/(hi*hi)
           de(kr) = de(kr) + eta*sum(coef(2:1 + ndim, ib + d)**2)/(4.0_dp*pi*rho(i)*hi*hi)
         end do
-        if (lstab > 0.0_dp) then   ! coef(1, .) = fitted value - own value
-          g = lstab*nu/(hi*hi)
-          do d = 1, ndim
-            acc(d, kr) = acc(d, kr) + g*coef(1, 2 + d)
-            de(kr) = de(kr) - g*vel(d, i)*coef(1, 2 + d)
-          end do
-          g = lstab*eta/(hi*hi)
-          do d = 1, nbf
-            db(d, kr) = db(d, kr) + g*coef(1, ib + d)
-            de(kr) = de(kr) - g*b(d, i)*coef(1, ib + d)/(4.0_dp*pi*rho(i))
-          end do
-        end if
       end if
-      if (cdamp > 0.0_dp .and. uo > 0) then   ! coef(1, .) = fitted value - own value
+      ! relaxation toward the fitted value, coef(1, .) = fitted value - own value, at gv (v) and
+      ! gb (b): the Laplacian's residual stabilisation and the fit damping add their rates
+      gv = 0.0_dp
+      gb = 0.0_dp
+      if (dissipate .and. uo >= 2 .and. lstab > 0.0_dp) then
+        gv = lstab*nu/(hi*hi)
+        gb = lstab*eta/(hi*hi)
+      end if
+      if (cdamp > 0.0_dp .and. uo > 0) then
         b2 = 0.0_dp
         do d = 1, nbf
           b2 = b2 + b(d, i)**2
         end do
         g = cdamp*sqrt(cs(i)**2 + b2/(4.0_dp*pi*rho(i)))/hi
+        gv = gv + g
+        gb = gb + g
+      end if
+      if (gv > 0.0_dp .or. gb > 0.0_dp) then
         do d = 1, ndim
-          acc(d, kr) = acc(d, kr) + g*coef(1, 2 + d)
-          de(kr) = de(kr) - g*vel(d, i)*coef(1, 2 + d)
+          acc(d, kr) = acc(d, kr) + gv*coef(1, 2 + d)
+          de(kr) = de(kr) - gv*vel(d, i)*coef(1, 2 + d)
         end do
         do d = 1, nbf
-          db(d, kr) = db(d, kr) + g*coef(1, ib + d)
-          de(kr) = de(kr) - g*b(d, i)*coef(1, ib + d)/(4.0_dp*pi*rho(i))
+          db(d, kr) = db(d, kr) + gb*coef(1, ib + d)
+          de(kr) = de(kr) - gb*b(d, i)*coef(1, ib + d)/(4.0_dp*pi*rho(i))
         end do
       end if
       if (kmin > 0) then
