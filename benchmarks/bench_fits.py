@@ -223,9 +223,11 @@ def _nomhd(out):  # the new kernels' outputs without db, divb: the old kernels' 
 def _calls(km, pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx, nloc, nob, alpha, beta, eps,
            fields) -> dict:
     """The four timed calls of one build's gpm_gpm kernels (module km), by order."""
+    # no field, no balance (and, in builds that have it, no reconstructed viscosity's gradv)
+    none_cons = (nob,) * (3 if "gv" in (km.gpm_hydro_conservative_api.__doc__ or "") else 2)
     return {
         "conservative": lambda o: _nomhd(km.gpm_hydro_conservative_api(
-            o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], nob, nob, offs, idxs, alpha, beta, eps, nloc=nloc)),
+            o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], *none_cons, offs, idxs, alpha, beta, eps, nloc=nloc)),
         "fit": lambda o: km.gpm_fit_api(o, pos, mass, h, wc, fields, off, idx, RCOND_MIN, nloc=nloc),
         "hydro": lambda o: _nomhd(km.gpm_hydro_api(o, pos, vel, mass, rho, pres, cs, h, wc, nob, off, idx, alpha,
                                                    beta, eps, RCOND_MIN, 0.0, 0.0, 0, 0.0, nloc=nloc)),
@@ -240,7 +242,7 @@ def _ref_calls(pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx,
     return {
         "conservative": lambda o, ref: _k.gpm_hydro_conservative_ref_api(
             o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], offs, idxs, alpha, beta, eps, nloc=nloc) if ref else
-        _nomhd(_k.gpm_hydro_conservative_api(o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], nob, nob, offs, idxs,
+        _nomhd(_k.gpm_hydro_conservative_api(o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], nob, nob, nob, offs, idxs,
                                              alpha, beta, eps, nloc=nloc)),
         "fit": lambda o, ref: (_k.gpm_fit_ref_api if ref else _k.gpm_fit_api)(
             o, pos, mass, h, wc, fields, off, idx, RCOND_MIN, nloc=nloc),

@@ -36,7 +36,7 @@ module gpm_gpm
   integer, parameter :: nbx = 20
   real(dp), parameter :: pi = 3.14159265358979323846_dp
   public :: nbasis, gpm_fit_fields, gpm_hydro, gpm_operators, gpm_hydro_conservative, max_row, &
-            gpm_balance_residual, gpm_balance_weights, gpm_balance_apply
+            gpm_balance_residual, gpm_balance_weights, gpm_balance_apply, gpm_pair_gradient
 
 contains
 
@@ -886,14 +886,14 @@ contains
   !> kept.  The continuity, energy and induction equations use the same D (the divergence is no
   !> longer exactly the fitted one: the price of the balance).
   subroutine gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                                    nbf, b, nlam, lam, nnz, offsets, indices, nrow, rows, alpha, beta, eps, acc, &
-                                    drho, de, divv, db, divb, snn, vrel, nneigh)
-    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf, nlam, nrow
+                                    nbf, b, nlam, lam, ngv, gv, nnz, offsets, indices, nrow, rows, alpha, beta, &
+                                    eps, acc, drho, de, divv, db, divb, snn, vrel, nneigh)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf, nlam, ngv, nrow
     integer(i4), intent(in) :: rows(nrow)
     integer(i8), intent(in) :: nnz
     real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
     real(dp), intent(in) :: wcut
-    real(dp), intent(in) :: bop(nbo, ndim, ntot), b(nbf, ntot), lam(nlam, ntot)
+    real(dp), intent(in) :: bop(nbo, ndim, ntot), b(nbf, ntot), lam(nlam, ntot), gv(ngv, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz)
     real(dp), intent(in) :: alpha, beta, eps
@@ -902,14 +902,15 @@ contains
     integer(i4), intent(out) :: nneigh(nrow)
     integer :: k, j, d, kmin, kr
     integer(i8) :: kk
-    real(dp) :: dx(3), dv(3), g(3), f(3), a(3), u(1, 3), r2, hk, hj, vdotr, dd, q, heat, div, r2min, &
+    real(dp) :: dx(3), dv(3), g(3), f(3), a(3), u(1, 3), r2, hk, hj, vdotr, vq, dd, q, heat, div, r2min, &
                 vk, vj, ck, wk, wj, bk(3), bb2k, bg, sdb(3), dvb, c(3), sw, qk, qj, bc, bjc
 
     if (nbf /= 0 .and. nbf /= ndim) error stop "gpm_hydro_conservative: nbf must be 0 or ndim"
     if (nlam /= 0 .and. nlam /= ndim) error stop "gpm_hydro_conservative: nlam must be 0 or ndim"
+    if (ngv /= 0 .and. ngv /= ndim*ndim) error stop "gpm_hydro_conservative: ngv must be 0 or ndim**2"
     if (ndim == 3 .and. nbo == 4 .and. nbf == 0 .and. nlam == 0) then   ! the common case, same bits
-      call cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, offsets, indices, nrow, rows, &
-                          alpha, beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
+      call cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, ngv, gv, offsets, indices, &
+                          nrow, rows, alpha, beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
       divb = 0.0_dp
       return
     end if
@@ -943,12 +944,14 @@ contains
           dv(d) = vel(d, j) - vel(d, k)
           vdotr = vdotr + dx(d)*dv(d)
         end do
+        vq = vdotr                               ! the viscosity's approach
+        if (ngv > 0) vq = reconstructed_approach(ndim, vdotr, dx(1:ndim), gv(:, k), gv(:, j))
         ck = 0.5_dp*(cs(k) + cs(j))
         wk = exp(-4.0_dp*r2/(hk*hk)) - wcut
         if (r2 < hk*hk) then                     ! j in k's fit: A_kj
           u(1, 1:ndim) = dx(1:ndim)/hk
           call pair_operator(ndim, order, nbo, bop(:, :, k), u, mass(j)*wk/hk, g)
-          dd = vdotr/(r2 + 0.25_dp*(eps*hk)**2)
+          dd = vq/(r2 + 0.25_dp*(eps*hk)**2)
           q = merge(0.5_dp*(rho(k) + rho(j))*(-alpha*hk*ck*dd + beta*hk*hk*dd*dd), 0.0_dp, dd < 0.0_dp)
           a(1:ndim) = (pres(k) + 0.5_dp*q)*vk*g(1:ndim)
           f(1:ndim) = f(1:ndim) - a(1:ndim)
@@ -974,7 +977,7 @@ contains
           wj = wk
           if (hj /= hk) wj = exp(-4.0_dp*r2/(hj*hj)) - wcut
           call pair_operator(ndim, order, nbo, bop(:, :, j), u, mass(k)*wj/hj, g)
-          dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
+          dd = vq/(r2 + 0.25_dp*(eps*hj)**2)
           q = merge(0.5_dp*(rho(k) + rho(j))*(-alpha*hj*ck*dd + beta*hj*hj*dd*dd), 0.0_dp, dd < 0.0_dp)
           f(1:ndim) = f(1:ndim) + (pres(j) + 0.5_dp*q)*vj*g(1:ndim)
           if (nbf > 0) then                      ! A_jk's magnetic part: - V_j M_j G_jk
@@ -986,9 +989,9 @@ contains
           sw = balance_weight(r2, hk, hj, vk, mass(j)/rho(j))
           if (sw > 0.0_dp) then
             c(1:ndim) = 0.5_dp*sw*(lam(:, j) - lam(:, k))
-            dd = vdotr/(r2 + 0.25_dp*(eps*hk)**2)
+            dd = vq/(r2 + 0.25_dp*(eps*hk)**2)
             qk = merge(0.5_dp*(rho(k) + rho(j))*(-alpha*hk*ck*dd + beta*hk*hk*dd*dd), 0.0_dp, dd < 0.0_dp)
-            dd = vdotr/(r2 + 0.25_dp*(eps*hj)**2)
+            dd = vq/(r2 + 0.25_dp*(eps*hj)**2)
             qj = merge(0.5_dp*(rho(k) + rho(j))*(-alpha*hj*ck*dd + beta*hj*hj*dd*dd), 0.0_dp, dd < 0.0_dp)
             f(1:ndim) = f(1:ndim) - (pres(k) + 0.5_dp*qk + pres(j) + 0.5_dp*qj)*c(1:ndim)
             heat = heat - (pres(k) + 0.5_dp*qk)*dot_product(c(1:ndim), dv(1:ndim))
@@ -1037,12 +1040,12 @@ contains
   !>      the general loop's merge value; a NaN D (0/0: coincident particles, eps = 0) gives 0 too.
   !>   4. the sums over the row in row order, as in the general loop.
   !> vol = m/rho per particle is the same division as the general loop's m_j/rho_j.
-  subroutine cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, offsets, indices, nrow, &
-                            rows, alpha, beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
-    integer, intent(in) :: ntot, nloc, nrow
+  subroutine cons_hydro_3d1(ntot, nloc, pos, vel, mass, rho, pres, cs, h, wcut, bop, ngv, gv, offsets, indices, &
+                            nrow, rows, alpha, beta, eps, acc, drho, de, divv, snn, vrel, nneigh)
+    integer, intent(in) :: ntot, nloc, nrow, ngv
     integer(i4), intent(in) :: rows(nrow)
     real(dp), intent(in) :: pos(3, ntot), vel(3, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
-    real(dp), intent(in) :: wcut, bop(4, 3, ntot)
+    real(dp), intent(in) :: wcut, bop(4, 3, ntot), gv(ngv, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(*)
     real(dp), intent(in) :: alpha, beta, eps
@@ -1051,7 +1054,7 @@ contains
     ! columns of the packed neighbour data nd(:, c): offset dx, r^2, h_j, m_j w_k, m_k w_j, dv,
     ! dv.dx, the pair's mean sound speed and density, P_j V_j... (see pass 2), B_j
     integer, parameter :: cdx = 1, cr2 = 4, chj = 5, cwk = 6, cwj = 7, cdv = 8, cvd = 11, cck = 12, crk = 13, &
-                          cpj = 14, cvj = 15, cbj = 16, ncol = 27
+                          cpj = 14, cvj = 15, cbj = 16, cvq = 28, ncol = 28
     integer :: k, j, l, nn, ld, kmin, c, e, kr
     integer(i8) :: kk
     integer, allocatable :: jl(:)
@@ -1114,6 +1117,8 @@ contains
         nd(l, cdv + 1) = dv2
         nd(l, cdv + 2) = dv3
         nd(l, cvd) = 0.0_dp + nd(l, cdx)*dv1 + nd(l, cdx + 1)*dv2 + nd(l, cdx + 2)*dv3
+        nd(l, cvq) = nd(l, cvd)                ! the viscosity's approach
+        if (ngv > 0) nd(l, cvq) = reconstructed_approach(3, nd(l, cvd), nd(l, cdx:cdx + 2), gv(:, k), gv(:, j))
         nd(l, cck) = 0.5_dp*(cs(k) + cs(j))
         nd(l, crk) = 0.5_dp*(rk + rho(j))
         nd(l, cpj) = pres(j)
@@ -1137,7 +1142,7 @@ contains
         dv1 = nd(l, cdv)
         dv2 = nd(l, cdv + 1)
         dv3 = nd(l, cdv + 2)
-        vdotr = nd(l, cvd)
+        vdotr = nd(l, cvq)                       ! the viscosity's approach (= cvd unless reconstructed)
         ck = nd(l, cck)
         rkj = nd(l, crk)
         mk = merge(1.0_dp, 0.0_dp, r2 < hk*hk)
@@ -1220,6 +1225,76 @@ contains
       end if
     end do
   end subroutine cons_hydro_3d1
+
+  !> The approach (v_j - v_k).dx of a pair, dx = x_j - x_k, with both velocities reconstructed
+  !> to the pair's midpoint from their fitted gradients, van Leer limited (the limited linear
+  !> reconstruction of Frontiere, Raskin & Owen 2017, CRKSPH, and Rosswog 2020, MAGMA2): with
+  !> s_k = dx.grad v_k.dx and s_j = dx.grad v_j.dx, (v_j* - v_k*).dx = vdotr - phi (s_k + s_j)/2,
+  !> phi = 4 s_k s_j/(s_k + s_j)^2 where the two slopes agree in sign (else 0), i.e.
+  !> vdotr - 2 s_k s_j/(s_k + s_j).  A linear velocity field (s_k = s_j = vdotr) leaves no
+  !> approach, so the viscosity is off in smooth flow (a homologous collapse, a rarefaction) and
+  !> on at a jump, where the slopes disagree.  g(d + ndim (e - 1)) = d v_e/d x_d.  Symmetric in
+  !> k and j.
+  pure real(dp) function reconstructed_approach(ndim, vdotr, dx, gk, gj) result(vq)
+    integer, intent(in) :: ndim
+    real(dp), intent(in) :: vdotr, dx(ndim), gk(ndim*ndim), gj(ndim*ndim)
+    real(dp) :: sk, sj, tk, tj
+    integer :: d, e
+
+    sk = 0.0_dp
+    sj = 0.0_dp
+    do e = 1, ndim
+      tk = 0.0_dp
+      tj = 0.0_dp
+      do d = 1, ndim
+        tk = tk + dx(d)*gk(d + ndim*(e - 1))
+        tj = tj + dx(d)*gj(d + ndim*(e - 1))
+      end do
+      sk = sk + tk*dx(e)
+      sj = sj + tj*dx(e)
+    end do
+    vq = vdotr
+    if (sk*sj > 0.0_dp) vq = vdotr - 2.0_dp*sk*sj/(sk + sj)
+  end function reconstructed_approach
+
+  !> Fitted gradients of the fields f at the particles rows(1:nrow) through the gradient
+  !> operators of gpm_operators: grad(d, e, kr) = d f_e/d x_d = sum_j G_kj,d (f_e,j - f_e,k) over
+  !> k's fit (r_kj < h_k), G_kj = (m_j w_kj/h_k) B_k phi(dx/h_k): the operator of the
+  !> conservative form, whose fitted div v is the trace of grad v.  bop: every row's operator.
+  subroutine gpm_pair_gradient(ndim, ntot, nloc, order, pos, mass, h, wcut, nbo, bop, nf, f, nnz, offsets, &
+                               indices, nrow, rows, grad)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nf, nrow
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, bop(nbo, ndim, ntot), f(nf, ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz), rows(nrow)
+    real(dp), intent(out) :: grad(ndim, nf, nrow)
+    integer :: k, j, d, e, kr
+    integer(i8) :: kk
+    real(dp) :: dx(3), g(3), u(1, 3), r2, hk, wk
+
+    do kr = 1, nrow
+      k = rows(kr)
+      hk = h(k)
+      grad(:, :, kr) = 0.0_dp
+      do kk = offsets(k) + 1, offsets(k + 1)
+        j = indices(kk) + 1
+        if (j == k) cycle
+        r2 = 0.0_dp
+        do d = 1, ndim
+          dx(d) = pos(d, j) - pos(d, k)
+          r2 = r2 + dx(d)*dx(d)
+        end do
+        if (r2 >= hk*hk) cycle
+        wk = exp(-4.0_dp*r2/(hk*hk)) - wcut
+        u(1, 1:ndim) = dx(1:ndim)/hk
+        call pair_operator(ndim, order, nbo, bop(:, :, k), u, mass(j)*wk/hk, g)
+        do e = 1, nf
+          grad(1:ndim, e, kr) = grad(1:ndim, e, kr) + g(1:ndim)*(f(e, j) - f(e, k))
+        end do
+      end do
+    end do
+  end subroutine gpm_pair_gradient
 
   !> Symmetric pair weight of the balance: s_kj = (V_k + V_j)/2 (exp(-4 r^2/H^2) - e^-4)/H for
   !> r < H = max(h_k, h_j) (every pair of the symmetric list), else 0; units of V_k G_kj.

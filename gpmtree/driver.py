@@ -86,7 +86,7 @@ class Simulation:
         self.problem = get_problem(scene["meta"]["problem"])
         sc, ph, sm, tm = scene["scheme"], scene["physics"], scene["smoothing"], scene["time"]
         self.scheme = make_scheme(sc["name"], sc["order"], sc["form"], sc["weight"], sc["balance"],
-                                  sc["fit_damping"])
+                                  sc["fit_damping"], reconstruct=ph["viscosity_switch"] == "reconstruct")
         self.physics = select_physics(scene)  # one module per kind (MHD, gravity), "none" when off
         self.mhd = next(m for m in self.physics if m.kind == "mhd")
         ds = (scene["dissipation"] if ph["dissipation"] == "explicit"

@@ -213,12 +213,16 @@ def gpm_operators(order, pos, mass, h, offsets, indices, rcond_min: float = RCON
 
 def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets, indices, alpha, beta,
                            eps, weight: str = "gaussian", b: np.ndarray | None = None,
-                           lam: np.ndarray | None = None, rows: np.ndarray | None = None) -> HydroRates:
+                           lam: np.ndarray | None = None, rows: np.ndarray | None = None,
+                           gradv: np.ndarray | None = None) -> HydroRates:
     """GPM (M)HD in conservative (adjoint) form over a symmetric list; bop (nb, ndim, ntot) from
     gpm_operators with the ghosts' columns refreshed; b (ndim, ntot) adds the Maxwell stress and
     the induction; lam (ndim, ntot), the solution of the balance system (gpmtree.balance), makes
     the pair vectors balanced (a uniform stress exerts no force).  rows: as gpm_hydro (the pair
-    sums of those particles only; bop must still hold every neighbour's operator)."""
+    sums of those particles only; bop must still hold every neighbour's operator); gradv
+    (ndim * ndim, ntot), the fitted velocity gradients d v_e/d x_d at row d + ndim e (from
+    gpm_pair_gradient, ghosts refreshed), makes the viscosity see each pair's approach
+    reconstructed to the midpoint, van Leer limited (none in a linear flow)."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
                  ("cs", cs), ("h", h), ("bop", bop)):
         check(n, a, F64)
@@ -226,7 +230,8 @@ def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets
     check("indices", indices, I32)
     bf = _optional("b", b, pos.shape[1])
     lf = _optional("lam", lam, pos.shape[1])
-    common = (order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bop, bf, lf, offsets, indices)
+    gf = _optional("gradv", gradv, pos.shape[1])
+    common = (order, pos, vel, mass, rho, pres, cs, h, weight_cut(weight), bop, bf, lf, gf, offsets, indices)
     if rows is None:
         out = _k.gpm_hydro_conservative_api(*common, alpha, beta, eps)
     else:
@@ -234,6 +239,19 @@ def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets
     acc, drho, de, _divv, db, divb, snn, vrel, nn = out
     mhd = b is not None
     return HydroRates(acc, drho, de, snn, vrel, nn, db=db if mhd else None, divb=divb if mhd else None)
+
+
+def gpm_pair_gradient(order, pos, mass, h, bop, f, offsets, indices, rows: np.ndarray | None = None,
+                      weight: str = "gaussian") -> np.ndarray:
+    """Fitted gradients (ndim, nf, nrow) of the fields f (nf, ntot) through the conservative
+    form's operators bop (nb, ndim, ntot): grad[d, e, k] = d f_e/d x_d at the local particle
+    rows[k] (all local particles when rows is None); fortran/gpm.f90 gpm_pair_gradient."""
+    for n, a in (("pos", pos), ("mass", mass), ("h", h), ("bop", bop), ("f", f)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    r1 = (np.arange(1, offsets.size, dtype=np.int32) if rows is None else _rows1(rows))
+    return _k.gpm_pair_gradient_api(order, pos, mass, h, weight_cut(weight), bop, f, offsets, indices, r1)
 
 
 def gpm_balance_residual(order, pos, mass, rho, h, bop, offsets, indices, weight: str = "gaussian") -> np.ndarray:

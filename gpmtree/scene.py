@@ -150,9 +150,12 @@ CORE_SCHEMA: dict[str, dict[str, Key]] = {
         "alpha": Key(float, 0.05, "artificial viscosity coefficient alpha", lo=0.0),
         "beta": Key(float, 0.1, "artificial viscosity coefficient beta", lo=0.0),
         "epsilon": Key(float, 0.1, "softening length (in units of h)", lo=0.0, lo_open=True),
-        "viscosity_switch": Key(str, "none", "artificial viscosity: the paper's (none) or scaled by the "
-                                "Balsara (1995) switch |div v|/(|div v| + |curl v|) (GPM gradient form)",
-                                choices=("none", "balsara")),
+        "viscosity_switch": Key(str, "none", "artificial viscosity: the paper's (none), scaled by the "
+                                "Balsara (1995) switch |div v|/(|div v| + |curl v|) (GPM gradient form), or "
+                                "with each pair's approach from the fitted velocity gradients reconstructed to "
+                                "the pair's midpoint, van Leer limited, so that a linear flow feels none "
+                                "(reconstruct; GPM conservative form)",
+                                choices=("none", "balsara", "reconstruct")),
     },
     "time": {
         "integrator": Key(str, "kdk", "time integrator", choices=("euler", "kdk", "rk2")),
@@ -674,10 +677,12 @@ def _check_scheme_options(data: Mapping[str, Mapping[str, Any]], ctx: _Context) 
         raise SceneError(f"{ctx.where('physics.cs', 'physics.eos')}: physics.cs = {_show(ph['cs'])} with "
                          f"physics.eos = {_show(ph['eos'])}: the isothermal sound speed is given exactly "
                          f"when physics.eos = 'isothermal'")
-    if data["physics"]["viscosity_switch"] != "none" and (sc["name"] != "gpm" or sc["form"] != "gradient"):
+    switch = data["physics"]["viscosity_switch"]
+    form = {"balsara": "gradient", "reconstruct": "conservative"}.get(switch)
+    if form is not None and (sc["name"] != "gpm" or sc["form"] != form):
         raise SceneError(f"{ctx.where('physics.viscosity_switch', 'scheme.name', 'scheme.form')}: "
-                         f"physics.viscosity_switch = {_show(data['physics']['viscosity_switch'])} is only "
-                         f"implemented for the GPM gradient form")
+                         f"physics.viscosity_switch = {_show(switch)} is only implemented for the GPM "
+                         f"{form} form")
 
 
 def _check_refine(data: Mapping[str, Mapping[str, Any]], given: Mapping[str, Any], ctx: _Context) -> None:

@@ -154,15 +154,15 @@ subroutine gpm_operators_rows_api(ndim, ntot, nloc, order, pos, mass, h, wcut, n
 end subroutine gpm_operators_rows_api
 
 subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                                      nbf, b, nlam, lam, nnz, offsets, indices, alpha, beta, eps, acc, drho, de, &
-                                      divv, db, divb, snn, vrel, nneigh)
+                                      nbf, b, nlam, lam, ngv, gv, nnz, offsets, indices, alpha, beta, eps, acc, &
+                                      drho, de, divv, db, divb, snn, vrel, nneigh)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro_conservative
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf, nlam
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf, nlam, ngv
   integer(i8), intent(in) :: nnz
   real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
-  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot), b(nbf, ntot), lam(nlam, ntot)
+  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot), b(nbf, ntot), lam(nlam, ntot), gv(ngv, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps
@@ -174,22 +174,22 @@ subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, r
   allocate (rows(nloc))
   rows = [(i, i = 1, nloc)]
   call gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                              nbf, b, nlam, lam, nnz, offsets, indices, nloc, rows, alpha, beta, eps, acc, drho, &
-                              de, divv, db, divb, snn, vrel, nneigh)
+                              nbf, b, nlam, lam, ngv, gv, nnz, offsets, indices, nloc, rows, alpha, beta, eps, acc, &
+                              drho, de, divv, db, divb, snn, vrel, nneigh)
 end subroutine gpm_hydro_conservative_api
 
 !> gpm_hydro_conservative_api for the local particles rows(1:nrow) only (1-based; compact outputs)
 subroutine gpm_hydro_conservative_rows_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, &
-                                           bop, nbf, b, nlam, lam, nnz, offsets, indices, nrow, rows, alpha, &
-                                           beta, eps, acc, drho, de, divv, db, divb, snn, vrel, nneigh)
+                                           bop, nbf, b, nlam, lam, ngv, gv, nnz, offsets, indices, nrow, rows, &
+                                           alpha, beta, eps, acc, drho, de, divv, db, divb, snn, vrel, nneigh)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_hydro_conservative
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf, nlam, nrow
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nbf, nlam, ngv, nrow
   integer(i4), intent(in) :: rows(nrow)
   integer(i8), intent(in) :: nnz
   real(dp), intent(in) :: pos(ndim, ntot), vel(ndim, ntot), mass(ntot), rho(ntot), pres(ntot), cs(ntot), h(ntot)
-  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot), b(nbf, ntot), lam(nlam, ntot)
+  real(dp), intent(in) :: wcut, bop(nbo, ndim, ntot), b(nbf, ntot), lam(nlam, ntot), gv(ngv, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   real(dp), intent(in) :: alpha, beta, eps
@@ -197,9 +197,26 @@ subroutine gpm_hydro_conservative_rows_api(ndim, ntot, nloc, order, pos, vel, ma
   real(dp), intent(out) :: db(nbf, nrow), divb(nrow)
   integer(i4), intent(out) :: nneigh(nrow)
   call gpm_hydro_conservative(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
-                              nbf, b, nlam, lam, nnz, offsets, indices, nrow, rows, alpha, beta, eps, acc, drho, &
-                              de, divv, db, divb, snn, vrel, nneigh)
+                              nbf, b, nlam, lam, ngv, gv, nnz, offsets, indices, nrow, rows, alpha, beta, eps, acc, &
+                              drho, de, divv, db, divb, snn, vrel, nneigh)
 end subroutine gpm_hydro_conservative_rows_api
+
+!> Fitted gradients grad(d, e, kr) = d f_e/d x_d at the local particles rows(1:nrow) (1-based;
+!> compact output) through the gradient operators bop of gpm_operators (fortran/gpm.f90)
+subroutine gpm_pair_gradient_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nbo, bop, nf, f, nnz, offsets, &
+                                 indices, nrow, rows, grad)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_pair_gradient
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nf, nrow
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, bop(nbo, ndim, ntot), f(nf, ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz), rows(nrow)
+  real(dp), intent(out) :: grad(ndim, nf, nrow)
+  call gpm_pair_gradient(ndim, ntot, nloc, order, pos, mass, h, wcut, nbo, bop, nf, f, nnz, offsets, indices, &
+                         nrow, rows, grad)
+end subroutine gpm_pair_gradient_api
 
 subroutine gpm_balance_residual_api(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, &
                                     indices, res)

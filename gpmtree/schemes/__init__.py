@@ -20,9 +20,11 @@ GPM_FORMS: dict[str, type[Scheme]] = {"gradient": GPM, "conservative": GPMConser
 
 
 def make_scheme(name: str, order: int = 1, form: str = "gradient", weight: str = "gaussian",
-                balance: bool = False, fit_damping: float = 0.0) -> Scheme:
+                balance: bool = False, fit_damping: float = 0.0, reconstruct: bool = False) -> Scheme:
     if name == "gpm":
-        options = {"balance": True} if balance else {}  # the conservative form's option
+        options = {"balance": True} if balance else {}  # the conservative form's options
+        if reconstruct:
+            options["reconstruct"] = True
         if fit_damping > 0.0:  # the gradient form's (the scene refuses it elsewhere)
             options["fit_damping"] = fit_damping
         return GPM_FORMS[form](order=order, weight=weight, **options)

@@ -24,7 +24,7 @@ class Physics:
     nu: float = 0.0  # explicit kinematic viscosity (GPM gradient form, order >= 2)
     eta: float = 0.0  # explicit resistivity (idem)
     residual_rate: float = 0.0  # gamma: v (b) also relax to the fitted value at gamma nu/h^2 (eta/h^2)
-    viscosity_switch: str = "none"  # "balsara": the Balsara switch on q (GPM gradient form)
+    viscosity_switch: str = "none"  # "balsara" (GPM gradient form) | "reconstruct" (conservative form)
     isothermal: bool = False  # P = rho c^2 (u = c^2/(gamma - 1) held), c_s = c
 
 

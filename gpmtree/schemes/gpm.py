@@ -11,6 +11,10 @@ Two forms of the same fits (``scheme.form``), for hydrodynamics and, with ``phys
   (gpm_hydro_conservative), so that momentum and total energy are conserved to round-off.  It needs the gradient operators of
   the neighbours too: prepare() computes them for the local particles and refreshes the
   ghosts' copies (one more halo exchange per evaluation), and the list is the symmetric one.
+  With ``physics.viscosity_switch = "reconstruct"`` prepare() also makes the fitted velocity
+  gradients through the same operators (one more exchange), and the viscosity sees each pair's
+  approach with both velocities reconstructed to the midpoint, van Leer limited: none in a
+  linear flow (fortran/gpm.f90 reconstructed_approach).
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ class GPM(Scheme):
 class GPMConservative(GPM):
     list_mode: ClassVar[str] = "symmetric"
     balance: bool = False  # scheme.balance: pair vectors balanced (gpmtree.balance)
+    reconstruct: bool = False  # physics.viscosity_switch = "reconstruct": q from the reconstructed approach
 
     def fields(self, ndim: int) -> list[Field]:
         # the gradient operators B (nb, ndim) of every particle, ghosts' copies refreshed per
@@ -65,12 +70,16 @@ class GPMConservative(GPM):
                           "earlier (the solve starts from the extrapolation 2 lam - lam_prev)"),
                     Field("lam_dir", VECTOR, ghost=True, migrate=False, checkpoint=False,
                           doc="conjugate-gradient direction of the balance solve")]
+        if self.reconstruct:
+            out.append(Field("gradv", ndim * ndim, ghost=True, migrate=False, checkpoint=False,
+                             doc="fitted velocity gradient d v_e/d x_d at row d + ndim e (the reconstructed "
+                                 "viscosity's slopes), ghosts' copies refreshed per evaluation"))
         return out
 
     def prepare(self, p: Particles, nl: NeighbourList, phys: Physics, rows=None) -> None:
         p.eos(phys.gamma, phys.isothermal)
         need = None
-        if rows is not None:
+        if rows is not None and not self.reconstruct:
             # the operators the pair sums of rows read (individual time steps): of every particle
             # within whose h an evaluated particle lies (its own row holds it: the list is
             # symmetric), ghosts too; rows=None: all (the balance needs them all)
@@ -84,6 +93,13 @@ class GPMConservative(GPM):
         nb, ndim, n = bloc.shape
         p.bop[:, slice(0, n) if need is None else need] = bloc.reshape(nb * ndim, n, order="F")
         p.refresh_ghosts(("bop",))  # collective: every rank exchanges, ghosts or not
+        if self.reconstruct:
+            # every list entry's slopes are read (not only the fits an active particle lies in),
+            # so with individual steps too the operators and gradients of all are made
+            g = kernels.gpm_pair_gradient(self.order, p.pos, p.mass, p.h, self.operators(p), p.vel, nl.offsets,
+                                          nl.indices, weight=self.weight)
+            p.gradv[:, :n] = g.reshape(ndim * ndim, n, order="F")
+            p.refresh_ghosts(("gradv",))
         if self.balance:
             st = balance.solve(p, nl, self.order, self.operators(p), self.weight, getattr(p.halo, "comm", None))
             self.balance_solves = getattr(self, "balance_solves", 0) + 1
@@ -100,5 +116,6 @@ class GPMConservative(GPM):
         r = kernels.gpm_hydro_conservative(self.order, p.pos, p.vel, p.mass, p.rho, p.pres, p.cs, p.h,
                                            self.operators(p), nl.offsets, nl.indices, phys.alpha, phys.beta,
                                            phys.epsilon, weight=self.weight, b=p.b if phys.mhd else None,
-                                           lam=p.lam if self.balance else None, rows=rows)
+                                           lam=p.lam if self.balance else None, rows=rows,
+                                           gradv=p.gradv if self.reconstruct else None)
         return replace(r, nfall=self._nfall, nfail=self._nfail)

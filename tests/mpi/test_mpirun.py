@@ -42,6 +42,11 @@ CASES = {
     # on the Sedov blast into cold gas (the limiter and the neighbours' signal speed at work)
     "individual_sedov": ("hydro/sedov_2d.toml", "particles.n=[48,48]", "smoothing.h=0.0625", "problem.deposit=4",
                          "time.cfl_mode=strict", "time.stepping=individual", "time.t_end=0.02", "output.times=[]"),
+    # the reconstructed viscosity (velocity gradients exchanged with the ghosts) with individual
+    # steps (every particle's slopes made, active pair sums)
+    "reconstruct_sedov": ("hydro/sedov_2d.toml", "particles.n=[48,48]", "smoothing.h=0.0625", "problem.deposit=4",
+                          "time.cfl_mode=strict", "time.stepping=individual", "physics.viscosity_switch=reconstruct",
+                          "time.t_end=0.02", "output.times=[]"),
     # individual time steps with an external potential (the active-rows gravity) and variable h
     "individual_gravity": ("gravity/collapse_isothermal.toml", "particles.n=[10,10,10]",
                            "time.cfl_mode=strict", "time.stepping=individual", "time.t_end=0.2",

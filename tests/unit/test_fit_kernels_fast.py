@@ -33,8 +33,8 @@ def hydro(order, pos, vel, mass, rho, pres, cs, h, wc, *rest):
 
 
 def conservative(order, pos, vel, mass, rho, pres, cs, h, wc, bop, *rest):
-    none = np.zeros((0, pos.shape[1]), order="F")   # no field, no balance
-    out = _k.gpm_hydro_conservative_api(order, pos, vel, mass, rho, pres, cs, h, wc, bop, none, none, *rest)
+    none = np.zeros((0, pos.shape[1]), order="F")   # no field, no balance, no reconstructed viscosity
+    out = _k.gpm_hydro_conservative_api(order, pos, vel, mass, rho, pres, cs, h, wc, bop, none, none, none, *rest)
     return out[:4] + out[6:]
 
 

@@ -339,6 +339,17 @@ def test_scheme_form_and_weight_only_for_gpm(key, value, wrong):
     assert bad.startswith(f"runs/x.toml: scheme.{key} = '{wrong}'") and f"'{value}'" in bad
 
 
+def test_viscosity_switch_each_for_its_form():
+    assert load_text(FULL, PATH, ["physics.viscosity_switch=balsara"]).get("physics.viscosity_switch") == "balsara"
+    ok = load_text(FULL, PATH, ["physics.viscosity_switch=reconstruct", "scheme.form=conservative"])
+    assert ok.get("physics.viscosity_switch") == "reconstruct"
+    message = error_of(FULL, ["physics.viscosity_switch=reconstruct"])
+    assert message.endswith("physics.viscosity_switch = 'reconstruct' is only implemented for the GPM "
+                            "conservative form")
+    message = error_of(FULL, ["physics.viscosity_switch=balsara", "scheme.form=conservative"])
+    assert message.endswith("physics.viscosity_switch = 'balsara' is only implemented for the GPM gradient form")
+
+
 def test_fit_damping_only_for_the_gradient_form_and_a_stable_step():
     assert load_text(FULL, PATH, ["scheme.fit_damping=2"]).get("scheme.fit_damping") == 2.0
     message = error_of(FULL, ["scheme.fit_damping=2", "scheme.form=conservative"])
