@@ -21,6 +21,7 @@ from gpmtree.problems import problem_schema
 from gpmtree.scene import load_scene
 
 SCENE = RUNS / "gravity" / "collapse_isothermal.toml"
+SCENE_INDIVIDUAL = RUNS / "gravity" / "collapse_isothermal_individual.toml"
 
 
 def _balance(n: int) -> tuple[float, dict, float]:
@@ -62,10 +63,13 @@ def test_individual_steps_agree_with_global_steps():
     kinetic 0.01031 / 0.01033, updates 0.24 of the global run's."""
     ov = ("particles.n=[12,12,12]", "time.t_end=1.0", "output.times=[]",
           "output.plots=false")
-    out = {}
-    for st in ("global", "individual"):
-        sim = Simulation(load_scene(SCENE, (*ov, f"time.stepping={st}"), problem_schema=problem_schema))
-        out[st] = sim.run(progress=False)
+    scenes = {"global": load_scene(SCENE, ov, problem_schema=problem_schema),
+              "individual": load_scene(SCENE_INDIVIDUAL, ov, problem_schema=problem_schema)}
+    # the individual-steps scene file is the global one with individual steps, nothing else
+    same = load_scene(SCENE, (*ov, "time.stepping=individual"), problem_schema=problem_schema)
+    a, b = scenes["individual"].to_dict(), same.to_dict()
+    assert a.pop("meta")["description"] != b.pop("meta")["description"] and a == b
+    out = {st: Simulation(sc).run(progress=False) for st, sc in scenes.items()}
     g, i = out["global"], out["individual"]
     for k in ("profile_err_max", "profile_err_rms", "kinetic"):
         assert i["errors"][k] == pytest.approx(g["errors"][k], rel=0.02), k
