@@ -1231,10 +1231,14 @@ contains
   !> reconstruction of Frontiere, Raskin & Owen 2017, CRKSPH, and Rosswog 2020, MAGMA2): with
   !> s_k = dx.grad v_k.dx and s_j = dx.grad v_j.dx, (v_j* - v_k*).dx = vdotr - phi (s_k + s_j)/2,
   !> phi = 4 s_k s_j/(s_k + s_j)^2 where the two slopes agree in sign (else 0), i.e.
-  !> vdotr - 2 s_k s_j/(s_k + s_j).  A linear velocity field (s_k = s_j = vdotr) leaves no
-  !> approach, so the viscosity is off in smooth flow (a homologous collapse, a rarefaction) and
-  !> on at a jump, where the slopes disagree.  g(d + ndim (e - 1)) = d v_e/d x_d.  Symmetric in
-  !> k and j.
+  !> vdotr - 2 s_k s_j/(s_k + s_j), then clipped to [vdotr, 0] for an approaching pair (vdotr < 0)
+  !> and left at vdotr for a receding one: the reconstruction only ever removes viscosity.  It
+  !> must not create any on a receding pair (the pair's q would then do work on the expansion
+  !> and cool the gas: the 9230-particle Evrard collapse lost its internal energy in the thrown-
+  !> out envelope that way) nor add to the paper's.  A linear velocity field (s_k = s_j = vdotr)
+  !> leaves no approach, so the viscosity is off in smooth flow (a homologous collapse, a
+  !> rarefaction) and on at a jump, where the slopes disagree.  g(d + ndim (e - 1)) =
+  !> d v_e/d x_d.  Symmetric in k and j.
   pure real(dp) function reconstructed_approach(ndim, vdotr, dx, gk, gj) result(vq)
     integer, intent(in) :: ndim
     real(dp), intent(in) :: vdotr, dx(ndim), gk(ndim*ndim), gj(ndim*ndim)
@@ -1254,7 +1258,7 @@ contains
       sj = sj + tj*dx(e)
     end do
     vq = vdotr
-    if (sk*sj > 0.0_dp) vq = vdotr - 2.0_dp*sk*sj/(sk + sj)
+    if (vdotr < 0.0_dp .and. sk*sj > 0.0_dp) vq = min(0.0_dp, max(vdotr, vdotr - 2.0_dp*sk*sj/(sk + sj)))
   end function reconstructed_approach
 
   !> Fitted gradients of the fields f at the particles rows(1:nrow) through the gradient

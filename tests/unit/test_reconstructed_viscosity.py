@@ -7,6 +7,8 @@ gpm_pair_gradient).
 * a linear velocity field (a uniform compression with shear) feels no viscosity at all: the
   rates equal those with alpha = beta = 0 to round-off, where the paper's q is O(1);
 * a velocity jump still does (the two sides' slopes disagree): heating where it converges;
+* it only removes viscosity: never more heating than the paper's, none on a receding pair
+  (an expanding flow with curvature, where an unclipped reconstruction would approach);
 * momentum and total energy stay conserved to round-off (the pair structure is untouched);
 * with zero slopes the kernel gives the same bits as without them (the fast 3-D path included).
 """
@@ -106,6 +108,18 @@ def test_a_velocity_jump_is_still_damped(rng, ndim):
     assert heat_recon > 0.3 * heat_paper
     far = interior(pos, 0.2) & (np.abs(pos[0] - 0.5) > 0.25)   # uniform flow there: nothing
     assert np.max(np.abs((recon.du - inviscid.du)[far])) < 1e-12
+
+
+@pytest.mark.parametrize("ndim", [2, 3])
+def test_receding_pairs_stay_inviscid(rng, ndim):
+    # a curved expansion v = x |x|^2 about the centre: every pair recedes (vdotr > 0), yet the
+    # midpoint reconstruction of a convex profile approaches; the viscosity must stay off
+    pos, mass, rho, pres, cs, h = cloud(rng, ndim)
+    x = pos - 0.5
+    vel = np.asfortranarray(4.0 * x * np.sum(x * x, axis=0))
+    inviscid = rates(1, pos, vel, mass, rho, pres, cs, h, alpha=0.0, beta=0.0)
+    recon = rates(1, pos, vel, mass, rho, pres, cs, h, reconstruct=True)
+    assert np.array_equal(recon.acc, inviscid.acc) and np.array_equal(recon.du, inviscid.du)
 
 
 @pytest.mark.parametrize("ndim,order", [(2, 1), (3, 1), (3, 2)])
