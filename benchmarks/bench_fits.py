@@ -225,6 +225,7 @@ def _calls(km, pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx,
     """The four timed calls of one build's gpm_gpm kernels (module km), by order."""
     # no field, no balance (and, in builds that have it, no reconstructed viscosity's gradv)
     none_cons = (nob,) * (3 if "gv" in (km.gpm_hydro_conservative_api.__doc__ or "") else 2)
+    no_grad = (nob,) if "grad" in (km.gpm_operators_api.__doc__ or "") else ()   # no gradients
     return {
         "conservative": lambda o: _nomhd(km.gpm_hydro_conservative_api(
             o, pos, vel, mass, rho, pres, cs, h, wc, bops[o], *none_cons, offs, idxs, alpha, beta, eps, nloc=nloc)),
@@ -232,7 +233,7 @@ def _calls(km, pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx,
         "hydro": lambda o: _nomhd(km.gpm_hydro_api(o, pos, vel, mass, rho, pres, cs, h, wc, nob, off, idx, alpha,
                                                    beta, eps, RCOND_MIN, 0.0, 0.0, 0, 0.0, nloc=nloc)),
         "operators": lambda o: km.gpm_operators_api(o, pos, mass, h, wc, off, idx, RCOND_MIN, nbasis(3, o),
-                                                    nloc=nloc),
+                                                    *no_grad, nloc=nloc)[:3],
     }
 
 
@@ -250,8 +251,9 @@ def _ref_calls(pos, vel, mass, rho, pres, cs, h, wc, bops, offs, idxs, off, idx,
             o, pos, vel, mass, rho, pres, cs, h, wc, off, idx, alpha, beta, eps, RCOND_MIN, nloc=nloc) if ref else
         _nomhd(_k.gpm_hydro_api(o, pos, vel, mass, rho, pres, cs, h, wc, nob, off, idx, alpha, beta, eps, RCOND_MIN,
                                 0.0, 0.0, 0, 0.0, nloc=nloc)),
-        "operators": lambda o, ref: (_k.gpm_operators_ref_api if ref else _k.gpm_operators_api)(
-            o, pos, mass, h, wc, off, idx, RCOND_MIN, nbasis(3, o), nloc=nloc),
+        "operators": lambda o, ref: _k.gpm_operators_ref_api(
+            o, pos, mass, h, wc, off, idx, RCOND_MIN, nbasis(3, o), nloc=nloc) if ref else
+        _k.gpm_operators_api(o, pos, mass, h, wc, off, idx, RCOND_MIN, nbasis(3, o), nob, nloc=nloc)[:3],
     }
 
 

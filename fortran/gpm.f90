@@ -36,7 +36,7 @@ module gpm_gpm
   integer, parameter :: nbx = 20
   real(dp), parameter :: pi = 3.14159265358979323846_dp
   public :: nbasis, gpm_fit_fields, gpm_hydro, gpm_operators, gpm_hydro_conservative, max_row, &
-            gpm_balance_residual, gpm_balance_weights, gpm_balance_apply, gpm_pair_gradient
+            gpm_balance_residual, gpm_balance_weights, gpm_balance_apply
 
 contains
 
@@ -797,18 +797,18 @@ contains
   !> order a fallback used are zero, and a failed fit gives B_i = 0.
   !> Only the particles rows(1:nrow) (compact: bop(:, :, k) is particle rows(k)).
   subroutine gpm_operators(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, offsets, indices, nrow, rows, &
-                           rcond_min, nbo, bop, nfall, nfail)
-    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nrow
+                           rcond_min, nbo, bop, nfall, nfail, nf, f, grad)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nrow, nf
     integer(i8), intent(in) :: nnz
-    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, rcond_min
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, rcond_min, f(nf, ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
     integer(i4), intent(in) :: indices(nnz), rows(nrow)
-    real(dp), intent(out) :: bop(nbo, ndim, nrow)
+    real(dp), intent(out) :: bop(nbo, ndim, nrow), grad(ndim, nf, nrow)
     integer, intent(out) :: nfall, nfail
-    integer :: ld, i, nn, d, uo, nb, kr
+    integer :: ld, i, nn, d, uo, nb, kr, e, a, l
     integer, allocatable :: jl(:)
     real(dp), allocatable :: w(:), r2l(:), p(:, :), wp(:, :)
-    real(dp) :: m0(nbx, nbx), m(nbx, nbx), dsc(nbx), rhs(nbx, 3), rc, nodf(1, 1)
+    real(dp) :: m0(nbx, nbx), m(nbx, nbx), dsc(nbx), rhs(nbx, 3), rc, nodf(1, 1), rf(nbx), t
 
     ld = max_row(nloc, offsets)
     allocate (jl(ld), w(ld), r2l(ld), p(nbx, ld), wp(nbx, ld))
@@ -823,6 +823,7 @@ contains
       call factor_moments(ndim, order, m0, rcond_min, m, dsc, uo, rc)
       if (uo < order) nfall = nfall + 1
       bop(:, :, kr) = 0.0_dp
+      if (nf > 0) grad(:, :, kr) = 0.0_dp
       if (uo == 0) then
         nfail = nfail + 1
         cycle
@@ -834,6 +835,20 @@ contains
       end do
       call spd_solve(nb, nbx, m, dsc, ndim, nbx, rhs)
       bop(1:nb, 1:ndim, kr) = rhs(1:nb, 1:ndim)
+      ! the fields' gradients through the same operator: grad_d f_e = sum_j G_kj,d (f_e,j - f_e,k)
+      ! = B(:, d).sum_j w_j phi_j (f_e,j - f_e,k)/h, from this fit's weights (no second gather)
+      do e = 1, nf
+        rf(1:nb) = 0.0_dp
+        do l = 1, nn
+          t = f(e, jl(l)) - f(e, i)
+          do a = 1, nb
+            rf(a) = rf(a) + wp(a, l)*t
+          end do
+        end do
+        do d = 1, ndim
+          grad(d, e, kr) = dot_product(bop(1:nb, d, kr), rf(1:nb))/h(i)
+        end do
+      end do
     end do
   end subroutine gpm_operators
 
@@ -1260,45 +1275,6 @@ contains
     vq = vdotr
     if (vdotr < 0.0_dp .and. sk*sj > 0.0_dp) vq = min(0.0_dp, max(vdotr, vdotr - 2.0_dp*sk*sj/(sk + sj)))
   end function reconstructed_approach
-
-  !> Fitted gradients of the fields f at the particles rows(1:nrow) through the gradient
-  !> operators of gpm_operators: grad(d, e, kr) = d f_e/d x_d = sum_j G_kj,d (f_e,j - f_e,k) over
-  !> k's fit (r_kj < h_k), G_kj = (m_j w_kj/h_k) B_k phi(dx/h_k): the operator of the
-  !> conservative form, whose fitted div v is the trace of grad v.  bop: every row's operator.
-  subroutine gpm_pair_gradient(ndim, ntot, nloc, order, pos, mass, h, wcut, nbo, bop, nf, f, nnz, offsets, &
-                               indices, nrow, rows, grad)
-    integer, intent(in) :: ndim, ntot, nloc, order, nbo, nf, nrow
-    integer(i8), intent(in) :: nnz
-    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, bop(nbo, ndim, ntot), f(nf, ntot)
-    integer(i8), intent(in) :: offsets(nloc + 1)
-    integer(i4), intent(in) :: indices(nnz), rows(nrow)
-    real(dp), intent(out) :: grad(ndim, nf, nrow)
-    integer :: k, j, d, e, kr
-    integer(i8) :: kk
-    real(dp) :: dx(3), g(3), u(1, 3), r2, hk, wk
-
-    do kr = 1, nrow
-      k = rows(kr)
-      hk = h(k)
-      grad(:, :, kr) = 0.0_dp
-      do kk = offsets(k) + 1, offsets(k + 1)
-        j = indices(kk) + 1
-        if (j == k) cycle
-        r2 = 0.0_dp
-        do d = 1, ndim
-          dx(d) = pos(d, j) - pos(d, k)
-          r2 = r2 + dx(d)*dx(d)
-        end do
-        if (r2 >= hk*hk) cycle
-        wk = exp(-4.0_dp*r2/(hk*hk)) - wcut
-        u(1, 1:ndim) = dx(1:ndim)/hk
-        call pair_operator(ndim, order, nbo, bop(:, :, k), u, mass(j)*wk/hk, g)
-        do e = 1, nf
-          grad(1:ndim, e, kr) = grad(1:ndim, e, kr) + g(1:ndim)*(f(e, j) - f(e, k))
-        end do
-      end do
-    end do
-  end subroutine gpm_pair_gradient
 
   !> Symmetric pair weight of the balance: s_kj = (V_k + V_j)/2 (exp(-4 r^2/H^2) - e^-4)/H for
   !> r < H = max(h_k, h_j) (every pair of the symmetric list), else 0; units of V_k G_kj.

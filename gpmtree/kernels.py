@@ -197,18 +197,31 @@ def gpm_operators(order, pos, mass, h, offsets, indices, rcond_min: float = RCON
     """GPM gradient operators B_i (nb, ndim, nloc) of the local particles, with the fall-back
     and failure counts; see gpm_operators in fortran/gpm.f90.  rows: as gpm_hydro (nb, ndim,
     rows.size), column k particle rows[k]."""
+    bop, nfall, nfail, _ = gpm_operators_and_gradients(order, pos, mass, h, offsets, indices, None, rcond_min,
+                                                       weight, rows)
+    return bop, nfall, nfail
+
+
+def gpm_operators_and_gradients(order, pos, mass, h, offsets, indices, fields: np.ndarray | None,
+                                rcond_min: float = RCOND_MIN, weight: str = "gaussian",
+                                rows: np.ndarray | None = None) -> tuple[np.ndarray, int, int, np.ndarray]:
+    """gpm_operators and, from the same fits, the gradients (ndim, nf, nloc or rows.size) of the
+    fields (nf, ntot) through those operators: grad[d, e, k] = d f_e/d x_d = sum_j G_kj,d
+    (f_e,j - f_e,k), the conservative form's fitted gradient (its div v is the trace for f = v).
+    fields None: no gradients (a (ndim, 0, n) array)."""
     for n, a in (("pos", pos), ("mass", mass), ("h", h)):
         check(n, a, F64)
     check("offsets", offsets, I64)
     check("indices", indices, I32)
+    f = _optional("fields", fields, pos.shape[1])
     nb = nbasis(pos.shape[0], order)
     if rows is None:
-        bop, nfall, nfail = _k.gpm_operators_api(order, pos, mass, h, weight_cut(weight), offsets, indices,
-                                                 rcond_min, nb)
+        bop, nfall, nfail, grad = _k.gpm_operators_api(order, pos, mass, h, weight_cut(weight), offsets, indices,
+                                                       rcond_min, nb, f)
     else:
-        bop, nfall, nfail = _k.gpm_operators_rows_api(order, pos, mass, h, weight_cut(weight), offsets, indices,
-                                                      _rows1(rows), rcond_min, nb)
-    return bop, int(nfall), int(nfail)
+        bop, nfall, nfail, grad = _k.gpm_operators_rows_api(order, pos, mass, h, weight_cut(weight), offsets,
+                                                            indices, _rows1(rows), rcond_min, nb, f)
+    return bop, int(nfall), int(nfail), grad
 
 
 def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets, indices, alpha, beta,
@@ -221,7 +234,7 @@ def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets
     the pair vectors balanced (a uniform stress exerts no force).  rows: as gpm_hydro (the pair
     sums of those particles only; bop must still hold every neighbour's operator); gradv
     (ndim * ndim, ntot), the fitted velocity gradients d v_e/d x_d at row d + ndim e (from
-    gpm_pair_gradient, ghosts refreshed), makes the viscosity see each pair's approach
+    gpm_operators_and_gradients, ghosts refreshed), makes the viscosity see each pair's approach
     reconstructed to the midpoint, van Leer limited (none in a linear flow)."""
     for n, a in (("pos", pos), ("vel", vel), ("mass", mass), ("rho", rho), ("pres", pres),
                  ("cs", cs), ("h", h), ("bop", bop)):
@@ -239,19 +252,6 @@ def gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, offsets
     acc, drho, de, _divv, db, divb, snn, vrel, nn = out
     mhd = b is not None
     return HydroRates(acc, drho, de, snn, vrel, nn, db=db if mhd else None, divb=divb if mhd else None)
-
-
-def gpm_pair_gradient(order, pos, mass, h, bop, f, offsets, indices, rows: np.ndarray | None = None,
-                      weight: str = "gaussian") -> np.ndarray:
-    """Fitted gradients (ndim, nf, nrow) of the fields f (nf, ntot) through the conservative
-    form's operators bop (nb, ndim, ntot): grad[d, e, k] = d f_e/d x_d at the local particle
-    rows[k] (all local particles when rows is None); fortran/gpm.f90 gpm_pair_gradient."""
-    for n, a in (("pos", pos), ("mass", mass), ("h", h), ("bop", bop), ("f", f)):
-        check(n, a, F64)
-    check("offsets", offsets, I64)
-    check("indices", indices, I32)
-    r1 = (np.arange(1, offsets.size, dtype=np.int32) if rows is None else _rows1(rows))
-    return _k.gpm_pair_gradient_api(order, pos, mass, h, weight_cut(weight), bop, f, offsets, indices, r1)
 
 
 def gpm_balance_residual(order, pos, mass, rho, h, bop, offsets, indices, weight: str = "gaussian") -> np.ndarray:

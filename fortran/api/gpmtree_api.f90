@@ -116,41 +116,43 @@ subroutine sph_forces_api(ndim, ntot, nloc, pos, vel, mass, rho, pres, cs, h, nn
                   alpha, beta, acc, de, snn, vrel)
 end subroutine sph_forces_api
 
+!> gpm_operators (fortran/gpm.f90) of the local particles; with nf > 0 also the gradients
+!> grad(d, e, k) = d f_e/d x_d of the fields f through the same operators (nf = 0: none)
 subroutine gpm_operators_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, offsets, indices, rcond_min, &
-                             nbo, bop, nfall, nfail)
+                             nbo, nf, f, bop, nfall, nfail, grad)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_operators
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order, nbo
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nf
   integer(i8), intent(in) :: nnz
-  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, rcond_min
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, rcond_min, f(nf, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
-  real(dp), intent(out) :: bop(nbo, ndim, nloc)
+  real(dp), intent(out) :: bop(nbo, ndim, nloc), grad(ndim, nf, nloc)
   integer, intent(out) :: nfall, nfail
   integer(i4), allocatable :: rows(:)
   integer :: i
   allocate (rows(nloc))
   rows = [(i, i = 1, nloc)]
   call gpm_operators(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, offsets, indices, nloc, rows, rcond_min, &
-                     nbo, bop, nfall, nfail)
+                     nbo, bop, nfall, nfail, nf, f, grad)
 end subroutine gpm_operators_api
 
 !> gpm_operators_api for the local particles rows(1:nrow) only (1-based; compact outputs)
 subroutine gpm_operators_rows_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, offsets, indices, nrow, rows, &
-                                  rcond_min, nbo, bop, nfall, nfail)
+                                  rcond_min, nbo, nf, f, bop, nfall, nfail, grad)
   use gpm_kinds, only: dp, i4, i8
   use gpm_gpm, only: gpm_operators
   implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nrow
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nrow, nf
   integer(i8), intent(in) :: nnz
-  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, rcond_min
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, rcond_min, f(nf, ntot)
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz), rows(nrow)
-  real(dp), intent(out) :: bop(nbo, ndim, nrow)
+  real(dp), intent(out) :: bop(nbo, ndim, nrow), grad(ndim, nf, nrow)
   integer, intent(out) :: nfall, nfail
   call gpm_operators(ndim, ntot, nloc, order, pos, mass, h, wcut, nnz, offsets, indices, nrow, rows, rcond_min, &
-                     nbo, bop, nfall, nfail)
+                     nbo, bop, nfall, nfail, nf, f, grad)
 end subroutine gpm_operators_rows_api
 
 subroutine gpm_hydro_conservative_api(ndim, ntot, nloc, order, pos, vel, mass, rho, pres, cs, h, wcut, nbo, bop, &
@@ -200,23 +202,6 @@ subroutine gpm_hydro_conservative_rows_api(ndim, ntot, nloc, order, pos, vel, ma
                               nbf, b, nlam, lam, ngv, gv, nnz, offsets, indices, nrow, rows, alpha, beta, eps, acc, &
                               drho, de, divv, db, divb, snn, vrel, nneigh)
 end subroutine gpm_hydro_conservative_rows_api
-
-!> Fitted gradients grad(d, e, kr) = d f_e/d x_d at the local particles rows(1:nrow) (1-based;
-!> compact output) through the gradient operators bop of gpm_operators (fortran/gpm.f90)
-subroutine gpm_pair_gradient_api(ndim, ntot, nloc, order, pos, mass, h, wcut, nbo, bop, nf, f, nnz, offsets, &
-                                 indices, nrow, rows, grad)
-  use gpm_kinds, only: dp, i4, i8
-  use gpm_gpm, only: gpm_pair_gradient
-  implicit none
-  integer, intent(in) :: ndim, ntot, nloc, order, nbo, nf, nrow
-  integer(i8), intent(in) :: nnz
-  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), h(ntot), wcut, bop(nbo, ndim, ntot), f(nf, ntot)
-  integer(i8), intent(in) :: offsets(nloc + 1)
-  integer(i4), intent(in) :: indices(nnz), rows(nrow)
-  real(dp), intent(out) :: grad(ndim, nf, nrow)
-  call gpm_pair_gradient(ndim, ntot, nloc, order, pos, mass, h, wcut, nbo, bop, nf, f, nnz, offsets, indices, &
-                         nrow, rows, grad)
-end subroutine gpm_pair_gradient_api
 
 subroutine gpm_balance_residual_api(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, &
                                     indices, res)

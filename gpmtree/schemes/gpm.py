@@ -88,18 +88,18 @@ class GPMConservative(GPM):
             idle[rows] = 0
             p.refresh_ghosts(("idle",))
             need = np.flatnonzero(rows_min_within(p.pos, p.h, p.idle, nl.offsets, nl.indices) == 0).astype(np.int32)
-        bloc, self._nfall, self._nfail = kernels.gpm_operators(self.order, p.pos, p.mass, p.h, nl.offsets,
-                                                               nl.indices, weight=self.weight, rows=need)
+        # the reconstructed viscosity's velocity gradients come from the same fits; every list
+        # entry's slopes are read (not only the fits an active particle lies in), so with
+        # individual steps too the operators and gradients of all are made (need stays None)
+        bloc, self._nfall, self._nfail, g = kernels.gpm_operators_and_gradients(
+            self.order, p.pos, p.mass, p.h, nl.offsets, nl.indices, p.vel if self.reconstruct else None,
+            weight=self.weight, rows=need)
         nb, ndim, n = bloc.shape
         p.bop[:, slice(0, n) if need is None else need] = bloc.reshape(nb * ndim, n, order="F")
-        p.refresh_ghosts(("bop",))  # collective: every rank exchanges, ghosts or not
         if self.reconstruct:
-            # every list entry's slopes are read (not only the fits an active particle lies in),
-            # so with individual steps too the operators and gradients of all are made
-            g = kernels.gpm_pair_gradient(self.order, p.pos, p.mass, p.h, self.operators(p), p.vel, nl.offsets,
-                                          nl.indices, weight=self.weight)
             p.gradv[:, :n] = g.reshape(ndim * ndim, n, order="F")
-            p.refresh_ghosts(("gradv",))
+        # collective: every rank exchanges, ghosts or not
+        p.refresh_ghosts(("bop", "gradv") if self.reconstruct else ("bop",))
         if self.balance:
             st = balance.solve(p, nl, self.order, self.operators(p), self.weight, getattr(p.halo, "comm", None))
             self.balance_solves = getattr(self, "balance_solves", 0) + 1

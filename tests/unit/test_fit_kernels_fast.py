@@ -73,7 +73,8 @@ def test_fast_kernels_match_old(ndim, order, wname, rng):
     args = (order, pos, vel, mass, rho, pres, cs, h, wc, off, idx, ALPHA, BETA, EPS, rc)
     close(hydro(*args), _k.gpm_hydro_ref_api(*args))
     nb = kernels.nbasis(ndim, order)
-    bop = _k.gpm_operators_api(order, pos, mass, h, wc, off, idx, rc, nb)
+    nofield = np.zeros((0, pos.shape[1]), order="F")   # no gradients
+    bop = _k.gpm_operators_api(order, pos, mass, h, wc, off, idx, rc, nb, nofield)[:3]
     close(bop, _k.gpm_operators_ref_api(order, pos, mass, h, wc, off, idx, rc, nb))
     sof, six = brute_csr(pos, h, mode="symmetric")
     cargs = (order, pos, vel, mass, rho, pres, cs, h, wc, bop[0], sof, six, ALPHA, BETA, EPS)
@@ -109,7 +110,8 @@ def test_fast_kernels_match_old_with_skin_and_ghosts(order, eps, rng):
     close(hydro(*args), _k.gpm_hydro_ref_api(*args))
     nb = kernels.nbasis(3, order)
     offa, idxa = brute_csr(pos, 1.3 * h)
-    bop = _k.gpm_operators_api(order, pos, mass, h, wc, offa, idxa, rc, nb)
+    nofield = np.zeros((0, pos.shape[1]), order="F")   # no gradients
+    bop = _k.gpm_operators_api(order, pos, mass, h, wc, offa, idxa, rc, nb, nofield)[:3]
     close(bop, _k.gpm_operators_ref_api(order, pos, mass, h, wc, offa, idxa, rc, nb))
     sof, six = brute_csr(pos, 1.3 * h, nloc, mode="symmetric")
     cargs = (order, pos, vel, mass, rho, pres, cs, h, wc, bop[0], sof, six, ALPHA, BETA, eps)

@@ -1,9 +1,9 @@
 """The reconstructed artificial viscosity of the GPM conservative form
-(``physics.viscosity_switch = "reconstruct"``; fortran/gpm.f90 reconstructed_approach and
-gpm_pair_gradient).
+(``physics.viscosity_switch = "reconstruct"``; fortran/gpm.f90 reconstructed_approach, and the
+velocity gradients gpm_operators makes from the same fits).
 
-* gpm_pair_gradient is the conservative form's fitted gradient: exact for a linear field on
-  disordered particles, and its trace is the kernel's own divergence;
+* the gradients through the operators are the conservative form's fitted gradient: exact for a
+  linear field on disordered particles, and their trace is the kernel's own divergence;
 * a linear velocity field (a uniform compression with shear) feels no viscosity at all: the
   rates equal those with alpha = beta = 0 to round-off, where the paper's q is O(1);
 * a velocity jump still does (the two sides' slopes disagree): heating where it converges;
@@ -34,21 +34,20 @@ def cloud(rng, ndim: int, n: int = 500, h0: float = 0.3):
     return pos, mass, rho, pres, cs, h
 
 
-def operators(order, pos, mass, h):
+def operators(order, pos, mass, h, vel=None, rows=None):
     gof, gix = brute_csr(pos, h)
-    bop, _, nfail = kernels.gpm_operators(order, pos, mass, h, gof, gix)
+    bop, _, nfail, grad = kernels.gpm_operators_and_gradients(order, pos, mass, h, gof, gix, vel, rows=rows)
     assert nfail == 0
     sof, six = brute_csr(pos, h, mode="symmetric")
-    return bop, sof, six
+    return bop, sof, six, grad
 
 
 def rates(order, pos, vel, mass, rho, pres, cs, h, alpha=ALPHA, beta=BETA, reconstruct=False):
-    bop, sof, six = operators(order, pos, mass, h)
+    bop, sof, six, g = operators(order, pos, mass, h, vel)
     gv = None
     if reconstruct:
         ndim, n = pos.shape
-        gv = np.asfortranarray(kernels.gpm_pair_gradient(order, pos, mass, h, bop, vel, sof, six)
-                               .reshape(ndim * ndim, n, order="F"))
+        gv = np.asfortranarray(g.reshape(ndim * ndim, n, order="F"))
     return kernels.gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, sof, six, alpha, beta,
                                           EPS, gradv=gv)
 
@@ -62,16 +61,16 @@ def test_pair_gradient_is_exact_for_a_linear_field(rng, ndim, order):
     pos, mass, rho, pres, cs, h = cloud(rng, ndim)
     a = rng.normal(size=(ndim, ndim))          # v_e = sum_d a[e, d] x_d
     vel = np.asfortranarray(a @ pos)
-    bop, sof, six = operators(order, pos, mass, h)
-    g = kernels.gpm_pair_gradient(order, pos, mass, h, bop, vel, sof, six)
+    bop, sof, six, g = operators(order, pos, mass, h, vel)
     assert g.shape == (ndim, ndim, pos.shape[1])
+    assert np.array_equal(bop, operators(order, pos, mass, h)[0])   # the gradients change no operator
     assert np.max(np.abs(g - a.T[:, :, None])) < 1e-11 * np.max(np.abs(a))
     # the trace is the divergence the conservative kernel uses (continuity: drho = -rho div v)
     r = kernels.gpm_hydro_conservative(order, pos, vel, mass, rho, pres, cs, h, bop, sof, six, 0.0, 0.0, EPS)
     np.testing.assert_allclose(-r.drho / rho, np.trace(g), rtol=0, atol=1e-11 * np.max(np.abs(a)))
     # rows: the same values for a subset, compact
     rows = np.arange(3, pos.shape[1], 7, dtype=np.int32)
-    gr = kernels.gpm_pair_gradient(order, pos, mass, h, bop, vel, sof, six, rows=rows)
+    gr = operators(order, pos, mass, h, vel, rows=rows)[3]
     assert np.array_equal(gr, g[:, :, rows])
 
 
@@ -141,7 +140,7 @@ def test_momentum_and_energy_conserved_to_round_off(rng, ndim, order):
 def test_off_gives_the_same_bits(rng, ndim, order):
     pos, mass, rho, pres, cs, h = cloud(rng, ndim)
     vel = np.asfortranarray(rng.normal(size=pos.shape))
-    bop, sof, six = operators(order, pos, mass, h)
+    bop, sof, six, _ = operators(order, pos, mass, h)
     args = (order, pos, vel, mass, rho, pres, cs, h, bop, sof, six, ALPHA, BETA, EPS)
     a = kernels.gpm_hydro_conservative(*args)
     # zero slopes: the reconstruction's path (3-D order 1: the fast kernel's) leaves the approach
