@@ -69,10 +69,10 @@
 !> inner loops).
 module gpm_gravity
   use gpm_kinds, only: dp, i4, i8
-  use gpm_tree, only: morton_sort, bounding_cube
+  use gpm_tree, only: morton_sort, bounding_cube, tree_rmax
   implicit none
   private
-  public :: gravity_multipoles, gravity_tree, gravity_points, gravity_direct
+  public :: gravity_multipoles, gravity_tree, gravity_tree_lists, gravity_points, gravity_direct
   public :: spline_pair, upper_gamma, ext_point_mass, ext_uniform, ext_harmonic
 
   real(dp), parameter, public :: SPLINE_H_PER_EPS = 2.8_dp  !< spline support h / Plummer eps
@@ -80,6 +80,7 @@ module gpm_gravity
   integer(i4), parameter :: NL = 13      !< columns of the node list: c(3), M, D(3), Q(6)
   integer(i4), parameter :: PL = 5       !< columns of the particle list: x(3), w, h
   real(dp), parameter :: GROUP_ELONG = 1.5_dp  !< merged group's side / its largest part's side
+  integer(i4), parameter :: SUBGROUP = 8   !< targets per candidate filter of the combined walk's lists
 
 contains
 
@@ -255,8 +256,9 @@ contains
                                  node_next, node_bmin, node_bmax, node_mass, node_absw, node_cen, &
                                  node_dip, node_quad, node_ext, node_hmax, node_size, crit, order, &
                                  theta, alpha, gconst, ld, m, tx, th, tself, aold_min, signed, &
-                                 nlist, plist, flist, slot, ks, acc, pot, npn, npp)
-    integer(i4), intent(in) :: n, ncap, crit, order, ld, m
+                                 nlist, plist, flist, slot, ks, acc, pot, npn, npp, nsr, srt, nrmax, rg, &
+                                 cand, ncand, nstack)
+    integer(i4), intent(in) :: n, ncap, crit, order, ld, m, nsr
     real(dp), intent(in) :: spos(n, 3), sw(n), sh(n)
     integer(i4), intent(in) :: node_first(ncap), node_count(ncap), node_child(ncap), node_next(ncap)
     real(dp), intent(in) :: node_bmin(3, ncap), node_bmax(3, ncap)
@@ -270,8 +272,11 @@ contains
     integer(i4), intent(inout) :: slot(n), ks(ld)
     real(dp), intent(inout) :: acc(ld, 3), pot(ld)
     integer(i4), intent(inout) :: npn(ld), npp(ld)
-    real(dp) :: gmin(3), gmax(3), hg, d2, g, rs, l, theta2, arel
-    integer(i4) :: p, a, b, t, nn, np, nf, i, d
+    real(dp), intent(in) :: srt(nsr), nrmax(*), rg
+    integer(i4), allocatable, intent(inout) :: cand(:), nstack(:)
+    integer(i4), intent(out) :: ncand
+    real(dp) :: gmin(3), gmax(3), hg, d2, g, rs, l, theta2, arel, rr
+    integer(i4) :: p, a, b, t, nn, np, nf, i, d, ns, q, qend
     logical :: open, relative
 
     do d = 1, 3
@@ -283,10 +288,15 @@ contains
     relative = (crit == CRIT_RELATIVE .and. aold_min > 0.0_dp)
     arel = alpha*aold_min
 
-    ! ---- walk: the interaction list of the group
+    ! ---- walk: the interaction list of the group (and, nsr > 0, the neighbour candidates:
+    ! the particles within max(rg, srt) of the group's box, from the leaves the walk opens and
+    ! from the accepted nodes within that reach, descended after the walk: the gravity list is
+    ! the one without neighbours, bit for bit)
     nn = 0
     np = 0
     nf = 0
+    ncand = 0
+    ns = 0
     p = 1
     do while (p /= 0)
       open = all(node_bmin(:, p) <= gmax) .and. all(node_bmax(:, p) >= gmin)
@@ -318,6 +328,9 @@ contains
               g = max(0.0_dp, gmin(d) - spos(t, d), spos(t, d) - gmax(d))
               d2 = d2 + g*g
             end do
+            if (nsr > 0) then
+              if (d2 <= max(rg, srt(t))**2) call push(cand, ncand, t)
+            end if
             rs = max(hg, sh(t))
             if (d2 > rs*rs) then                  ! beyond every pair's support: Newtonian
               nf = nf + 1
@@ -340,6 +353,9 @@ contains
           p = node_child(p)
         end if
       else
+        if (nsr > 0) then                         ! accepted: does it hold candidates?
+          if (box_gap2(p) <= max(rg, nrmax(p))**2) call push(nstack, ns, p)
+        end if
         nn = nn + 1
         if (nn > size(nlist, 1)) call grow_list(nlist, nn, nn - 1)
         nlist(nn, 1:3) = node_cen(:, p)
@@ -352,6 +368,30 @@ contains
         end if
         p = node_next(p)
       end if
+    end do
+
+    ! ---- the neighbour candidates in the accepted nodes within reach
+    do i = 1, ns
+      q = nstack(i)
+      qend = node_next(q)
+      do while (q /= qend)
+        rr = max(rg, nrmax(q))
+        if (box_gap2(q) > rr*rr) then
+          q = node_next(q)
+        else if (node_child(q) == 0) then
+          do t = node_first(q), node_first(q) + node_count(q) - 1
+            d2 = 0.0_dp
+            do d = 1, 3
+              g = max(0.0_dp, gmin(d) - spos(t, d), spos(t, d) - gmax(d))
+              d2 = d2 + g*g
+            end do
+            if (d2 <= max(rg, srt(t))**2) call push(cand, ncand, t)
+          end do
+          q = node_next(q)
+        else
+          q = node_child(q)
+        end if
+      end do
     end do
 
     ! ---- sums: node by node and particle by particle, the group's targets in the inner,
@@ -373,7 +413,37 @@ contains
       npn(i) = nn
       npp(i) = np + nf - merge(1, 0, ks(i) > 0)
     end do
+
+  contains
+
+    !> Squared gap between node q's tight box and the group's box (0 if they overlap).
+    pure real(dp) function box_gap2(q) result(s2)
+      integer(i4), intent(in) :: q
+      integer(i4) :: e
+      real(dp) :: gg
+      s2 = 0.0_dp
+      do e = 1, 3
+        gg = max(0.0_dp, gmin(e) - node_bmax(e, q), node_bmin(e, q) - gmax(e))
+        s2 = s2 + gg*gg
+      end do
+    end function box_gap2
+
   end subroutine group_interact
+
+  !> Append v to the integer list a(1:k), growing it by doubling.
+  pure subroutine push(a, k, v)
+    integer(i4), allocatable, intent(inout) :: a(:)
+    integer(i4), intent(inout) :: k
+    integer(i4), intent(in) :: v
+    integer(i4), allocatable :: t(:)
+    if (k == size(a)) then
+      allocate (t(max(64, 2*size(a))))
+      t(1:k) = a(1:k)
+      call move_alloc(t, a)
+    end if
+    k = k + 1
+    a(k) = v
+  end subroutine push
 
   !> Particle-node sums (G = 1): for each of the nn node rows (c, M, D, Q) and each target i,
   !> acc(i, :) += the expansion's field at tx(i, :), pot(i) += its potential (see the header).
@@ -562,10 +632,90 @@ contains
     real(dp), intent(out) :: acc(3, nquery), pot(nquery)
     integer(i4), intent(out) :: npn(nquery), npp(nquery)
     integer(i4), intent(out) :: ierr
+    integer(i4) :: noi(1)
+    integer(i8) :: nooff(1), nneeded
+    real(dp) :: nor(1)
+
+    call walk_tree(ndim, n, ncap, nnodes, nquery, perm, spos, sw, sh, node_first, node_count, node_child, &
+                   node_next, node_bmin, node_bmax, node_mass, node_absw, node_cen, node_dip, node_quad, &
+                   node_ext, node_hmax, node_size, crit, order, theta, alpha, gconst, ngroup, qmask, aold, &
+                   0_i4, nor, 0_i4, noi, noi, 0_i8, nooff, noi, nneeded, acc, pot, npn, npp, ierr)
+  end subroutine gravity_tree
+
+  !> gravity_tree (every one of the nquery particles a target) and, from the same walk, the
+  !> neighbour lists of those particles (sec. 3.4: "gravitational forces and near-neighbor
+  !> lists for GPM are computed simultaneously with a Barnes-Hut tree"): for target i the tree
+  !> particles j with r_ij < rad_i (mode 1, gather) or r_ij < max(rad_i, rad_j) (mode 2,
+  !> symmetric), self included, as the store indices store(j) (1-based; 0: not in the store)
+  !> in CSR form (offsets(nquery + 1), indices(nidx), 0-based), each row ascending in rank(store)
+  !> (rank(1:nstore), the driver's global-key order) -- the lists of gpm_tree's
+  !> tree_neighbours over the store, entry for entry.  The gravity sums are those of
+  !> gravity_tree bit for bit: the walk opens no extra node for the lists; an accepted node that
+  !> may hold a neighbour is descended for the lists only.  ierr = 1: nidx too short (nneeded
+  !> entries are needed; call again), 3: a neighbour has store index 0 (the halo lacks it).
+  subroutine gravity_tree_lists(ndim, n, ncap, nnodes, nquery, perm, spos, sw, sh, node_first, &
+                                node_count, node_child, node_next, node_bmin, node_bmax, node_mass, &
+                                node_absw, node_cen, node_dip, node_quad, node_ext, node_hmax, &
+                                node_size, crit, order, theta, alpha, gconst, ngroup, aold, rad, mode, &
+                                nstore, store, rank, nidx, offsets, indices, nneeded, acc, pot, npn, &
+                                npp, ierr)
+    integer(i4), intent(in) :: ndim, n, ncap, nnodes, nquery, crit, order, ngroup, mode, nstore
+    integer(i4), intent(in) :: perm(n), store(n), rank(nstore)
+    real(dp), intent(in) :: spos(n, ndim), sw(n), sh(n), rad(n)
+    integer(i4), intent(in) :: node_first(ncap), node_count(ncap), node_child(ncap), node_next(ncap)
+    real(dp), intent(in) :: node_bmin(ndim, ncap), node_bmax(ndim, ncap)
+    real(dp), intent(in) :: node_mass(ncap), node_absw(ncap), node_cen(3, ncap), node_dip(3, ncap)
+    real(dp), intent(in) :: node_quad(6, ncap), node_ext(ncap), node_hmax(ncap), node_size(ncap)
+    real(dp), intent(in) :: theta, alpha, gconst, aold(nquery)
+    integer(i8), intent(in) :: nidx
+    integer(i8), intent(out) :: offsets(nquery + 1), nneeded
+    integer(i4), intent(out) :: indices(nidx)
+    real(dp), intent(out) :: acc(3, nquery), pot(nquery)
+    integer(i4), intent(out) :: npn(nquery), npp(nquery)
+    integer(i4), intent(out) :: ierr
+    integer(i4), allocatable :: qmask(:)
+
+    if (mode /= 1 .and. mode /= 2) then
+      ierr = 2
+      return
+    end if
+    allocate (qmask(nquery))
+    qmask = 1
+    call walk_tree(ndim, n, ncap, nnodes, nquery, perm, spos, sw, sh, node_first, node_count, node_child, &
+                   node_next, node_bmin, node_bmax, node_mass, node_absw, node_cen, node_dip, node_quad, &
+                   node_ext, node_hmax, node_size, crit, order, theta, alpha, gconst, ngroup, qmask, aold, &
+                   n, rad, mode, store, rank, nidx, offsets, indices, nneeded, acc, pot, npn, npp, ierr)
+  end subroutine gravity_tree_lists
+
+  !> The walk of gravity_tree and gravity_tree_lists (nsr = n: the lists too, radii rad and
+  !> mode; nsr = 0: none, the list arguments unused).
+  subroutine walk_tree(ndim, n, ncap, nnodes, nquery, perm, spos, sw, sh, node_first, &
+                       node_count, node_child, node_next, node_bmin, node_bmax, node_mass, &
+                       node_absw, node_cen, node_dip, node_quad, node_ext, node_hmax, &
+                       node_size, crit, order, theta, alpha, gconst, ngroup, qmask, aold, nsr, rad, &
+                       mode, store, rank, nidx, offsets, indices, nneeded, acc, pot, npn, npp, ierr)
+    integer(i4), intent(in) :: ndim, n, ncap, nnodes, nquery, crit, order, ngroup, nsr, mode
+    integer(i4), intent(in) :: perm(n), qmask(nquery), store(*), rank(*)
+    real(dp), intent(in) :: spos(n, ndim), sw(n), sh(n), rad(*)
+    integer(i4), intent(in) :: node_first(ncap), node_count(ncap), node_child(ncap), node_next(ncap)
+    real(dp), intent(in) :: node_bmin(ndim, ncap), node_bmax(ndim, ncap)
+    real(dp), intent(in) :: node_mass(ncap), node_absw(ncap), node_cen(3, ncap), node_dip(3, ncap)
+    real(dp), intent(in) :: node_quad(6, ncap), node_ext(ncap), node_hmax(ncap), node_size(ncap)
+    real(dp), intent(in) :: theta, alpha, gconst, aold(nquery)
+    integer(i8), intent(in) :: nidx
+    integer(i8), intent(inout) :: offsets(*), nneeded
+    integer(i4), intent(inout) :: indices(*)
+    real(dp), intent(out) :: acc(3, nquery), pot(nquery)
+    integer(i4), intent(out) :: npn(nquery), npp(nquery)
+    integer(i4), intent(out) :: ierr
     real(dp), allocatable :: nlist(:, :), plist(:, :), flist(:, :), tx(:, :), th(:), gacc(:, :), gpot(:)
-    integer(i4), allocatable :: slot(:), tself(:), gnpn(:), gnpp(:), ks(:)
-    integer(i4) :: gp, a, b, t, m, i
-    real(dp) :: amin, bmin(3), bmax(3), umin(3), umax(3)
+    real(dp), allocatable :: srt(:), nrmax(:)
+    integer(i4), allocatable :: slot(:), tself(:), gnpn(:), gnpp(:), ks(:), icand(:), istack(:), tkey(:)
+    integer(i4), allocatable :: work(:), tcnt(:), isub(:)
+    integer(i8), allocatable :: tstart(:)
+    integer(i4) :: gp, a, b, t, m, i, ncand
+    integer(i8) :: nw, o, k
+    real(dp) :: amin, bmin(3), bmax(3), umin(3), umax(3), rg
     logical :: signed
 
     ierr = check_walk(ndim, ncap, nnodes, crit, order, theta, alpha, ngroup)
@@ -573,15 +723,35 @@ contains
       ierr = 2
       return
     end if
+    if (nsr > 0) offsets(1) = 0
+    nneeded = 0
     if (nquery == 0) return
     allocate (nlist(1024, NL), plist(4096, PL), flist(4096, 4), slot(n))
+    allocate (icand(256), istack(64), isub(256))
     signed = any(sw < 0.0_dp)                     ! a dipole only where weights change sign
     allocate (tx(ngroup, 3), th(ngroup), tself(ngroup), gacc(ngroup, 3), gpot(ngroup))
     allocate (gnpn(ngroup), gnpp(ngroup), ks(ngroup))
+    if (nsr > 0) then                            ! the lists' radii and keys in tree order
+      allocate (srt(n), nrmax(nnodes), tkey(n), tcnt(nquery), tstart(nquery), work(1024))
+      do t = 1, n
+        srt(t) = rad(perm(t))
+        tkey(t) = 0
+        if (store(perm(t)) > 0) tkey(t) = rank(store(perm(t)))
+      end do
+      if (.not. all(srt >= 0.0_dp)) then
+        ierr = 2
+        return
+      end if
+      call tree_rmax(n, ncap, nnodes, srt, node_first, node_count, node_child, node_next, nrmax)
+      nw = 0
+    else
+      allocate (srt(0), nrmax(1), tkey(0), tcnt(0), tstart(0), work(0))
+    end if
     ! groups: consecutive maximal nodes of <= ngroup particles (or leaves), merged along the
     ! curve while the group stays within ngroup targets (an oversized leaf goes in chunks)
     m = 0
     amin = huge(1.0_dp)
+    rg = 0.0_dp
     gp = 1
     do while (gp /= 0)
       if (node_count(gp) > ngroup .and. node_child(gp) /= 0) then
@@ -615,23 +785,39 @@ contains
         th(m) = sh(t)
         tself(m) = t
         amin = min(amin, aold(i))
+        if (nsr > 0) rg = max(rg, srt(t))
       end do
       gp = node_next(gp)
     end do
     if (m > 0) call flush_group()
+    if (ierr /= 0 .or. nsr == 0) return
+    nneeded = nw
+    if (nw > nidx) then
+      ierr = 1
+      return
+    end if
+    do i = 1, nquery
+      offsets(i + 1) = offsets(i) + tcnt(i)
+    end do
+    do i = 1, nquery
+      o = offsets(i)
+      do k = 1, tcnt(i)
+        indices(o + k) = work(tstart(i) + k)
+      end do
+    end do
 
   contains
 
-    !> Interact the buffered group of m targets, scatter the results, empty the buffer.
+    !> Interact the buffered group of m targets, scatter the results (and the lists), empty it.
     subroutine flush_group()
-      integer(i4) :: q, j
+      integer(i4) :: q, j, c, tq, q0, q1, nsub
+      real(dp) :: r2, rq2, smin(3), smax(3), rs, g2
       if (.not. (amin > 0.0_dp)) amin = 0.0_dp
       call group_interact(n, ncap, spos, sw, sh, node_first, node_count, node_child, node_next, &
                           node_bmin, node_bmax, node_mass, node_absw, node_cen, node_dip, &
                           node_quad, node_ext, node_hmax, node_size, crit, order, theta, alpha, &
                           gconst, ngroup, m, tx, th, tself, amin, signed, nlist, plist, flist, &
-                          slot, ks, &
-                          gacc, gpot, gnpn, gnpp)
+                          slot, ks, gacc, gpot, gnpn, gnpp, nsr, srt, nrmax, rg, icand, ncand, istack)
       do q = 1, m
         j = perm(tself(q))
         acc(:, j) = gacc(q, :)
@@ -639,11 +825,105 @@ contains
         npn(j) = gnpn(q)
         npp(j) = gnpp(q)
       end do
+      if (nsr > 0) then                          ! each target's row, ascending in the key
+        if (size(isub) < ncand) then
+          deallocate (isub)
+          allocate (isub(2*ncand))
+        end if
+        call sort_by_key(ncand, icand, tkey)
+        ! sub-groups of SUBGROUP consecutive targets (tree order: compact), each with the
+        ! candidates within its reach (the sorted order kept), then each target's exact test
+        do q0 = 1, m, SUBGROUP
+          q1 = min(m, q0 + SUBGROUP - 1)
+          smin = huge(1.0_dp)
+          smax = -huge(1.0_dp)
+          rs = 0.0_dp
+          do q = q0, q1
+            smin = min(smin, spos(tself(q), :))
+            smax = max(smax, spos(tself(q), :))
+            rs = max(rs, srt(tself(q)))
+          end do
+          nsub = 0
+          do i = 1, ncand
+            c = icand(i)
+            g2 = sum(max(0.0_dp, smin - spos(c, :), spos(c, :) - smax)**2)
+            if (g2 < max(rs, merge(srt(c), 0.0_dp, mode == 2))**2) then
+              nsub = nsub + 1
+              isub(nsub) = c
+            end if
+          end do
+          do q = q0, q1
+            tq = tself(q)
+            j = perm(tq)
+            tstart(j) = nw
+            rq2 = srt(tq)**2
+            do i = 1, nsub
+              c = isub(i)
+              r2 = (spos(c, 1) - spos(tq, 1))**2 + (spos(c, 2) - spos(tq, 2))**2 + (spos(c, 3) - spos(tq, 3))**2
+              if (r2 < rq2 .or. (mode == 2 .and. r2 < srt(c)**2)) then
+                if (tkey(c) == 0) ierr = 3
+                if (nw == size(work, kind=i8)) call grow_int(work, nw)
+                nw = nw + 1
+                work(nw) = store(perm(c)) - 1
+              end if
+            end do
+            tcnt(j) = int(nw - tstart(j), i4)
+          end do
+        end do
+        rg = 0.0_dp
+      end if
       m = 0
       amin = huge(1.0_dp)
     end subroutine flush_group
 
-  end subroutine gravity_tree
+  end subroutine walk_tree
+
+  !> Double the integer buffer a, keeping a(1:k).
+  pure subroutine grow_int(a, k)
+    integer(i4), allocatable, intent(inout) :: a(:)
+    integer(i8), intent(in) :: k
+    integer(i4), allocatable :: t(:)
+    allocate (t(2*size(a, kind=i8)))
+    t(1:k) = a(1:k)
+    call move_alloc(t, a)
+  end subroutine grow_int
+
+  !> Sort v(1:k) ascending in key(v) (heapsort; keys distinct for distinct v in the store).
+  pure subroutine sort_by_key(k, v, key)
+    integer(i4), intent(in) :: k
+    integer(i4), intent(inout) :: v(:)
+    integer(i4), intent(in) :: key(:)
+    integer(i4) :: i, e, tmp
+    do i = k/2, 1, -1
+      call sift_down(v, key, i, k)
+    end do
+    do e = k, 2, -1
+      tmp = v(1)
+      v(1) = v(e)
+      v(e) = tmp
+      call sift_down(v, key, 1_i4, e - 1)
+    end do
+  end subroutine sort_by_key
+
+  !> The heap's sift-down of v(r0) within v(1:last), by key(v).
+  pure subroutine sift_down(v, key, r0, last)
+    integer(i4), intent(inout) :: v(:)
+    integer(i4), intent(in) :: key(:), r0, last
+    integer(i4) :: r, c, t
+    r = r0
+    do
+      c = 2*r
+      if (c > last) exit
+      if (c < last) then
+        if (key(v(c + 1)) > key(v(c))) c = c + 1
+      end if
+      if (key(v(c)) <= key(v(r))) exit
+      t = v(r)
+      v(r) = v(c)
+      v(c) = t
+      r = c
+    end do
+  end subroutine sift_down
 
   !> Acceleration and potential at nt arbitrary points tpos(3, nt) with Plummer softenings
   !> teps(nt) (pair: max of the spline supports), from all tree particles (none excluded).
@@ -664,10 +944,10 @@ contains
     integer(i4), intent(out) :: npn(nt), npp(nt)
     integer(i4), intent(out) :: ierr
     real(dp), allocatable :: nlist(:, :), plist(:, :), flist(:, :), tx(:, :), th(:), gacc(:, :), gpot(:)
-    integer(i4), allocatable :: slot(:), tself(:), gnpn(:), gnpp(:), ks(:), order_t(:)
+    integer(i4), allocatable :: slot(:), tself(:), gnpn(:), gnpp(:), ks(:), order_t(:), icand(:), istack(:)
     integer(i8), allocatable :: keys(:)
-    integer(i4) :: k, m, t, i
-    real(dp) :: lo(3), width, amin
+    integer(i4) :: k, m, t, i, ncand
+    real(dp) :: lo(3), width, amin, nosr(1)
     logical :: signed
 
     ierr = check_walk(ndim, ncap, nnodes, crit, order, theta, alpha, ngroup)
@@ -686,7 +966,8 @@ contains
     allocate (nlist(1024, NL), plist(4096, PL), flist(4096, 4), slot(n))
     signed = any(sw < 0.0_dp)                     ! a dipole only where weights change sign
     allocate (tx(ngroup, 3), th(ngroup), tself(ngroup), gacc(ngroup, 3), gpot(ngroup))
-    allocate (gnpn(ngroup), gnpp(ngroup), ks(ngroup))
+    allocate (gnpn(ngroup), gnpp(ngroup), ks(ngroup), icand(1), istack(1))
+    nosr = 0.0_dp
     tself = 0
     k = 1
     do while (k <= nt)
@@ -704,7 +985,7 @@ contains
                           node_quad, node_ext, node_hmax, node_size, crit, order, theta, alpha, &
                           gconst, ngroup, m, tx, th, tself, amin, signed, nlist, plist, flist, &
                           slot, ks, &
-                          gacc, gpot, gnpn, gnpp)
+                          gacc, gpot, gnpn, gnpp, 0_i4, nosr, nosr, 0.0_dp, icand, ncand, istack)
       do t = 1, m
         i = order_t(k + t - 1)
         acc(:, i) = gacc(t, :)

@@ -291,8 +291,12 @@ class Simulation:
         changed = self._adapt_smoothing(initial, refined.touched if refined is not None else ()) or listed
         p = self.p  # (the store's arrays were replaced)
         self._make_ghosts()
-        self.tree, self.nl = build_neighbour_list(p, self.scheme.list_mode, self.skin, self.search_buffers,
-                                                  self.tree)
+        walker = next((m for m in self.physics if getattr(m, "cfg", {}).get("walk") == "combined"), None)
+        if walker is not None:     # sec. 3.4: the lists from this rebuild's gravity walk
+            self.nl = walker.walk_with_lists(self, self.scheme.list_mode, self.skin)
+        else:
+            self.tree, self.nl = build_neighbour_list(p, self.scheme.list_mode, self.skin, self.search_buffers,
+                                                      self.tree)
         self.counters.rebuilds += 1
         self.counters.wall["rebuild"] += _time.perf_counter() - t0
         # new particles (merged, split) need rates; a reset h only if the scene asks for them

@@ -219,6 +219,48 @@ def accelerations(tree: Tree, mp: Multipoles, nquery: int, G: float = 1.0, theta
     return GravityResult(acc, pot, npn, npp)
 
 
+def accelerations_and_lists(tree: Tree, mp: Multipoles, nquery: int, rad: np.ndarray, mode: str,
+                            store: np.ndarray, rank: np.ndarray, G: float = 1.0, theta: float = 0.5,
+                            criterion: str = "geometric", alpha: float = 0.005,
+                            aold: np.ndarray | None = None, order: int = 2, ngroup: int = DEFAULT_NGROUP,
+                            capacity: int | None = None) -> tuple[GravityResult, np.ndarray, np.ndarray]:
+    """accelerations() of the particles 0..nquery-1 (all of them targets) and, from the same
+    walk, their neighbour lists (sec. 3.4): rad (n,) the tree particles' search radii, mode
+    "gather" (r < rad_i) or "symmetric" (r < max(rad_i, rad_j)), self included; store (n,) int32
+    the index of each tree particle in the caller's particle store (0-based, -1: not held), rank
+    (nstore,) int32 the row order of the store's particles (a permutation: each row ascending in
+    it).  Returns (GravityResult, offsets int64 (nquery + 1,), indices int32), the indices store
+    indices -- gpmtree.tree.neighbours over the store, entry for entry -- and the gravity that
+    of accelerations() bit for bit.  capacity: expected total list length (default 64 nquery;
+    the call is repeated once if it was short)."""
+    nquery = int(nquery)
+    if not 0 <= nquery <= tree.n:
+        raise ValueError(f"nquery must be in 0..{tree.n}, got {nquery}")
+    if mode not in ("gather", "symmetric"):
+        raise ValueError(f"mode must be 'gather' or 'symmetric', got {mode!r}")
+    _check(rad, np.float64, "rad", (tree.n,))
+    _check(store, np.int32, "store", (tree.n,))
+    _check(rank, np.int32, "rank", (rank.shape[0],))
+    args = _walk_args(tree, mp, G, theta, criterion, alpha, order, ngroup)
+    acc, pot, npn, npp = _result(nquery)
+    offsets = np.zeros(nquery + 1, dtype=np.int64)
+    need = int(capacity) if capacity is not None else 64 * max(nquery, 1)
+    for _ in range(2):
+        indices = np.empty(max(need, 1), dtype=np.int32)
+        nneeded, ierr = _kernels.gravity_tree_lists_api(
+            nquery=nquery, perm=tree.perm, aold=_aold(aold, nquery), rad=rad, mode=1 if mode == "gather" else 2,
+            store=store + np.int32(1), roworder=rank + np.int32(1), offsets=offsets, indices=indices, acc=acc, pot=pot,
+            npn=npn, npp=npp, **args)
+        if ierr != 1:
+            break
+        need = int(nneeded)
+    if ierr == 3:
+        raise RuntimeError("gravity_tree_lists_api: a neighbour is not in the store (the halo is short)")
+    if ierr != 0:
+        raise RuntimeError(f"gravity_tree_lists_api failed, ierr={ierr}")
+    return GravityResult(acc, pot, npn, npp), offsets, indices[: offsets[-1]]
+
+
 def accelerations_at(tree: Tree, mp: Multipoles, targets: np.ndarray, eps_targets=0.0,
                      G: float = 1.0, theta: float = 0.5, criterion: str = "geometric",
                      alpha: float = 0.005, aold: np.ndarray | None = None, order: int = 2,

@@ -54,6 +54,40 @@ subroutine gravity_tree_api(ndim, n, ncap, nnodes, nquery, perm, spos, sw, sh, n
                     alpha, gconst, ngroup, qmask, aold, acc, pot, npn, npp, ierr)
 end subroutine gravity_tree_api
 
+!> gravity_tree_api for every particle 1..nquery and, from the same walk, their neighbour lists
+!> (store indices, rows ascending in roworder; gpm_gravity gravity_tree_lists).  ierr = 1: indices
+!> too short (nneeded entries), 3: a neighbour outside the store.
+subroutine gravity_tree_lists_api(ndim, n, ncap, nnodes, nquery, perm, spos, sw, sh, node_first, &
+                                  node_count, node_child, node_next, node_bmin, node_bmax, node_mass, &
+                                  node_absw, node_cen, node_dip, node_quad, node_ext, node_hmax, &
+                                  node_size, crit, order, theta, alpha, gconst, ngroup, aold, rad, mode, &
+                                  nstore, store, roworder, nidx, offsets, indices, nneeded, acc, pot, npn, &
+                                  npp, ierr)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gravity, only: gravity_tree_lists
+  implicit none
+  integer(i4), intent(in) :: ndim, n, ncap, nnodes, nquery, crit, order, ngroup, mode, nstore
+  integer(i4), intent(in) :: perm(n), store(n), roworder(nstore)
+  real(dp), intent(in) :: spos(n, ndim), sw(n), sh(n), rad(n)
+  integer(i4), intent(in) :: node_first(ncap), node_count(ncap), node_child(ncap), node_next(ncap)
+  real(dp), intent(in) :: node_bmin(ndim, ncap), node_bmax(ndim, ncap)
+  real(dp), intent(in) :: node_mass(ncap), node_absw(ncap), node_cen(3, ncap), node_dip(3, ncap)
+  real(dp), intent(in) :: node_quad(6, ncap), node_ext(ncap), node_hmax(ncap), node_size(ncap)
+  real(dp), intent(in) :: theta, alpha, gconst, aold(nquery)
+  integer(i8), intent(in) :: nidx
+  integer(i8), intent(inout) :: offsets(nquery + 1)
+  integer(i4), intent(inout) :: indices(nidx)
+  integer(i8), intent(out) :: nneeded
+  real(dp), intent(inout) :: acc(3, nquery), pot(nquery)
+  integer(i4), intent(inout) :: npn(nquery), npp(nquery)
+  integer(i4), intent(out) :: ierr
+  call gravity_tree_lists(ndim, n, ncap, nnodes, nquery, perm, spos, sw, sh, node_first, node_count, &
+                          node_child, node_next, node_bmin, node_bmax, node_mass, node_absw, node_cen, &
+                          node_dip, node_quad, node_ext, node_hmax, node_size, crit, order, theta, &
+                          alpha, gconst, ngroup, aold, rad, mode, nstore, store, roworder, nidx, offsets, &
+                          indices, nneeded, acc, pot, npn, npp, ierr)
+end subroutine gravity_tree_lists_api
+
 !> Tree walk at nt arbitrary points tpos(3, nt) with Plummer softenings teps (no exclusion).
 subroutine gravity_points_api(ndim, n, ncap, nnodes, spos, sw, sh, node_first, node_count, &
                               node_child, node_next, node_bmin, node_bmax, node_mass, node_absw, &

@@ -225,6 +225,10 @@ class SelfGravity(_Gravity):
                          "eps_i = h_i / 2.8 (the spline's support equals the kernel support h)",
                          choices=("fixed", "h")),
         "eps": Key(float, 0.01, "fixed Plummer-equivalent softening length eps", lo=0.0),
+        "walk": Key(str, "separate", "neighbour lists at tree rebuilds: from the hydro's own tree search "
+                    "(separate) or from the gravity walk of that step (combined: sec. 3.4's one walk; "
+                    "the same lists and forces bit for bit; global time steps only)",
+                    choices=("separate", "combined")),
     }
 
     def __init__(self, scene=None):
@@ -233,6 +237,15 @@ class SelfGravity(_Gravity):
         self._built = -1                  # the run's rebuild count when the tree was built
         self._mp = None
         self._interactions = np.zeros(0)  # per local particle, of the last walk
+        #: the combined walk's gravity, for the evaluation at the rebuild's positions:
+        #: (rebuild count, source positions, GravityResult)
+        self._cached: tuple | None = None
+        self.combined_walks = 0            # rebuilds whose lists came from the gravity walk (this session)
+        if scene is not None and self.cfg["walk"] == "combined" and scene["time"]["stepping"] != "global":
+            raise InputError(f"{scene.path}: gravity.walk = 'combined' needs time.stepping = 'global' (the "
+                             f"walk at a rebuild makes every particle's lists and gravity; with individual "
+                             f"steps only the active ones' gravity is wanted), got "
+                             f"{scene['time']['stepping']!r}")
         if scene is not None and int(scene["domain"]["dim"]) != 3:
             raise InputError(f"{scene.path}: physics.gravity = 'self' needs domain.dim = 3, got "
                              f"{scene['domain']['dim']}")
@@ -262,7 +275,10 @@ class SelfGravity(_Gravity):
         out = (np.asfortranarray(cols[:3]), np.ascontiguousarray(cols[3]), np.ascontiguousarray(cols[4]))
         return out + ((np.asfortranarray(cols[5:8]),) if with_build else ())
 
-    def field(self, sim: "Simulation", rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _prepare_walk(self, sim: "Simulation", rebuilds: int) -> tuple[np.ndarray, dict]:
+        """Sources, tree (built at the run's rebuild count `rebuilds` from that rebuild's
+        positions, refitted between) and multipoles; returns the sources' positions and the
+        walk's keyword arguments."""
         from gpmtree.tree import build_tree, refit_tree
 
         c = self.cfg
@@ -271,20 +287,72 @@ class SelfGravity(_Gravity):
         # lists' reference positions, which checkpoints keep: a restart builds the same tree),
         # and between rebuilds its node boxes and multipoles follow the particles (sec. 3.4):
         # every node keeps its particles, the opening criterion uses their current extent
-        fresh = self._tree is None or self._built != sim.counters.rebuilds
+        fresh = self._tree is None or self._built != rebuilds
         got = self.sources(sim, with_build=fresh)
         pos, m, eps = got[:3]
         if fresh:
             self._tree = build_tree(got[3], np.zeros(pos.shape[1]), reuse=self._tree)
-            self._built = sim.counters.rebuilds
+            self._built = rebuilds
         refit_tree(self._tree, pos)
         self._mp = grav.multipoles(self._tree, m, eps, reuse=self._mp)
         aold = None
         if c["criterion"] == "relative":
             aold = np.ascontiguousarray(np.sqrt(np.sum(sim.p.gacc[:, :n] ** 2, axis=0)))
-        res = grav.accelerations(self._tree, self._mp, n, G=float(c["G"]), theta=float(c["theta"]),
-                                 criterion=str(c["criterion"]), alpha=float(c["alpha"]), aold=aold,
-                                 order=int(c["order"]), rows=rows)
+        return pos, {"G": float(c["G"]), "theta": float(c["theta"]), "criterion": str(c["criterion"]),
+                     "alpha": float(c["alpha"]), "aold": aold, "order": int(c["order"])}
+
+    def walk_with_lists(self, sim: "Simulation", mode: str, skin: float):
+        """Sec. 3.4's one walk, at a tree rebuild (gravity.walk = "combined"): the gravity tree of
+        this rebuild, its walk for every local particle, and from the same walk their neighbour
+        lists (search radius h (1 + skin), rows in the global-key order of
+        gpmtree.neighbours.row_order) -- the lists build_neighbour_list makes, entry for entry.
+        The gravity is kept for the evaluation at these positions.  Returns the NeighbourList
+        (and records the build's positions and radii for the validity check, as that does)."""
+        from gpmtree.neighbours import NeighbourList, row_order
+
+        p, comm = sim.p, sim.comm
+        n = p.nloc
+        rad = np.ascontiguousarray(p.h * (1.0 + skin))
+        rebuilds = sim.counters.rebuilds + 1       # the count once this rebuild is done
+        p.list_pos0 = p.pos[:, :n].copy(order="F")   # the tree's build positions (sources())
+        pos, kw = self._prepare_walk(sim, rebuilds)
+        # every source's search radius and ID (this rank's first, as sources() orders them)
+        ids = p.ids[:n].astype(np.int64)
+        cols = np.vstack([rad[:n], ids.astype(np.float64)])
+        if comm.size > 1:
+            every = comm.allgatherv(cols)
+            off = np.concatenate([[0], np.cumsum(comm.allgather_counts(n))])
+            r = comm.rank
+            cols = np.hstack([every[:, off[r]:off[r + 1]], every[:, :off[r]], every[:, off[r + 1]:]])
+        srad = np.ascontiguousarray(cols[0])
+        sids = cols[1].astype(np.int64)
+        # the store index of each source (its own particles first; remote ones among the ghosts)
+        store = np.full(sids.size, -1, dtype=np.int32)
+        store[:n] = np.arange(n, dtype=np.int32)
+        if p.nghost and sids.size > n:
+            gid = p.ids[n:p.ntot].astype(np.int64)
+            order = np.argsort(gid)
+            at = np.clip(np.searchsorted(gid[order], sids[n:]), 0, max(gid.size - 1, 0))
+            hit = gid[order][at] == sids[n:]
+            store[n:][hit] = (n + order[at[hit]]).astype(np.int32)
+        res, offsets, indices = grav.accelerations_and_lists(self._tree, self._mp, n, srad, mode, store,
+                                                             row_order(p), **kw)
+        self._cached = (rebuilds, pos.copy(), res)
+        self.combined_walks += 1
+        p.list_radius = rad[:n].copy()
+        return NeighbourList(offsets, indices.copy(), mode)
+
+    def field(self, sim: "Simulation", rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        n = sim.p.nloc
+        cached, self._cached = self._cached, None
+        hit = (cached is not None and rows is None and cached[0] == sim.counters.rebuilds
+               and np.array_equal(cached[1][:, :n], sim.p.pos[:, :n]))
+        # collective (the walk's allgather): every rank's own particles where they were walked
+        if sim.comm.allreduce_min(float(hit)) > 0.0:
+            res = cached[2]     # the combined walk of this rebuild, at these positions
+        else:
+            _, kw = self._prepare_walk(sim, sim.counters.rebuilds)
+            res = grav.accelerations(self._tree, self._mp, n, rows=rows, **kw)
         if self._interactions.size != n:
             self._interactions = np.zeros(n)
         sel = slice(None) if rows is None else rows      # the walk's targets (the others: zeros)

@@ -101,3 +101,20 @@ def test_external_gravity_two_ranks_bit_identical(tmp_path):
         assert np.array_equal(a[k], b[k]), k
     assert m2["conservation"] == m1["conservation"]
     assert m2["errors"] == m1["errors"]
+
+
+def test_combined_walk_two_ranks_bit_identical_to_the_separate_search(tmp_path):
+    # sec. 3.4's one walk across ranks: each rank's lists from its gravity walk over the
+    # replicated sources, mapped to its store (own particles and the halo's ghosts by ID); the
+    # Evrard collapse reduced (527 particles, 30 fixed steps): the same bits as the separate
+    # search on 2 ranks
+    ov = ["particles.n=[10,10,10]", "time.dt_fixed=5e-3", "time.t_end=0.15", "output.times=[]",
+          "output.plots=false"]
+    m1 = launch_scene("gravity/evrard.toml", ov, 2, tmp_path / "separate")
+    m2 = launch_scene("gravity/evrard.toml", [*ov, "gravity.walk=combined"], 2, tmp_path / "combined")
+    assert m2["ranks"] == 2 and min(m2["local_particles_per_rank"]) > 0
+    a, b = _snapshot(tmp_path / "separate", 1), _snapshot(tmp_path / "combined", 1)
+    assert set(a) == set(b) and {"Acceleration", "Potential"} <= set(a)
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+    assert m2["conservation"] == m1["conservation"] and m2["errors"] == m1["errors"]

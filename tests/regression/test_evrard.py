@@ -10,6 +10,7 @@ softening eps = 0.02 and 527 particles).
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from conftest import run_scene
 
@@ -74,3 +75,18 @@ def test_reconstructed_viscosity_lets_the_gas_fall_in(evrard, evrard_paper_visco
     assert rec["t"] == paper["t"] == pytest.approx(0.5)
     assert abs(rec["kinetic_vs_ref"]) < 0.5 * abs(paper["kinetic_vs_ref"])
     assert rec["energy_vs_ref_max"] < 0.1
+
+
+def test_combined_walk_gives_the_same_bits(evrard):
+    """gravity.walk = "combined" (sec. 3.4: the neighbour lists from the gravity walk of each
+    rebuild, whose gravity the evaluation there reuses): the run is the separate search's bit
+    for bit, every field and every figure."""
+    sim, m = run_scene("gravity/evrard.toml", *REDUCED, "gravity.walk=combined")
+    ref_sim, ref = evrard
+    walker = next(g for g in sim.physics if g.kind == "gravity")
+    assert walker.combined_walks == sim.counters.rebuilds > 10     # every rebuild's lists so made
+    assert m["steps"] == ref["steps"] and m["conservation"] == ref["conservation"]
+    assert m["errors"] == ref["errors"]
+    n = sim.p.nloc
+    for f in ("pos", "vel", "u", "rho", "h", "gacc", "pot"):
+        assert np.array_equal(getattr(sim.p, f)[..., :n], getattr(ref_sim.p, f)[..., :n]), f

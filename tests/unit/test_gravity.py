@@ -470,3 +470,45 @@ def test_refitted_tree_keeps_the_criterion(name):
         e_ref, e_new = np.percentile(rel_err(a.acc, ref_a), 99), np.percentile(rel_err(b.acc, ref_a), 99)
         assert e_ref < 1.5 * e_new, (theta, e_ref, e_new)
         assert a.interactions.mean() < 1.25 * b.interactions.mean()
+
+
+@pytest.mark.parametrize("name", sorted(SETS))
+@pytest.mark.parametrize("mode", ["gather", "symmetric"])
+def test_combined_walk_gives_the_walk_and_the_search(name, mode):
+    """Sec. 3.4's one walk (gravity.walk = "combined"): the gravity of the same walk is
+    accelerations()' bit for bit, and its neighbour lists are gpmtree.tree.neighbours' entry
+    for entry (rows in a given order), here for a store that holds the sources permuted and
+    without some (a rank's halo: those out of every target's reach), variable radii."""
+    pos, m, eps, tree = setup(name, n=4000)
+    n, nq = pos.shape[1], 2500
+    rng = np.random.default_rng(7)
+    spacing = np.ptp(pos, axis=1).prod() ** (1 / 3) / n ** (1 / 3)
+    rad = np.ascontiguousarray(3.0 * spacing * rng.uniform(0.5, 1.5, n))
+    mp = G.multipoles(tree, m, eps)
+    ref = G.accelerations(tree, mp, nq, theta=0.6)
+    # the store: the first nq sources (the targets) in place, the others shuffled after them,
+    # and the sources no target can reach left out
+    full = T.build_tree(pos, rad)
+    o_all, i_all = T.neighbours(full, pos, rad, nq, mode=mode)
+    reach = np.zeros(n, dtype=bool)
+    reach[i_all] = True
+    reach[:nq] = True
+    others = np.flatnonzero(reach[nq:]) + nq
+    held = np.concatenate([np.arange(nq), rng.permutation(others)])
+    store = np.full(n, -1, dtype=np.int32)
+    store[held] = np.arange(held.size, dtype=np.int32)
+    rank = rng.permutation(held.size).astype(np.int32)       # the store's row order
+    res, off, idx = G.accelerations_and_lists(tree, mp, nq, rad, mode, store, rank, theta=0.6,
+                                              capacity=10)   # too short: the call is repeated
+    for a in ("acc", "pot", "npn", "npp"):
+        assert np.array_equal(getattr(res, a), getattr(ref, a)), a
+    # the search over the store itself, rows in the same order
+    spos = np.asfortranarray(pos[:, held])
+    o2, i2 = T.neighbours(T.build_tree(spos, rad[held]), spos, np.ascontiguousarray(rad[held]), nq, mode=mode,
+                          row_order=rank)
+    assert np.array_equal(off, o2) and np.array_equal(idx, i2)
+    assert off[-1] > 20 * nq                                   # real lists (measured: ~30-60 per row)
+    # a neighbour outside the store is an error, not a silent omission
+    store[others[0]] = -1
+    with pytest.raises(RuntimeError, match="not in the store"):
+        G.accelerations_and_lists(tree, mp, nq, rad, mode, store, rank, theta=0.6)

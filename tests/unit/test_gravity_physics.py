@@ -165,3 +165,12 @@ def test_self_gravity_needs_an_open_3d_domain():
 
     with pytest.raises(InputError, match="domain.dim = 3"):
         _sim(WAVE, "physics.gravity=self")
+
+
+def test_combined_walk_needs_global_steps():
+    from gpmtree.errors import InputError
+
+    scene = load_scene(RUNS / "gravity" / "evrard.toml", ("gravity.walk=combined", "time.stepping=individual"),
+                       problem_schema=problem_schema)
+    with pytest.raises(InputError, match="gravity.walk = 'combined' needs time.stepping = 'global'"):
+        Simulation(scene)
