@@ -711,8 +711,9 @@ contains
     real(dp), allocatable :: nlist(:, :), plist(:, :), flist(:, :), tx(:, :), th(:), gacc(:, :), gpot(:)
     real(dp), allocatable :: srt(:), nrmax(:)
     integer(i4), allocatable :: slot(:), tself(:), gnpn(:), gnpp(:), ks(:), icand(:), istack(:), tkey(:)
-    integer(i4), allocatable :: work(:), tcnt(:), isub(:)
-    integer(i8), allocatable :: tstart(:)
+    integer(i4), allocatable :: work(:), tcnt(:), isub(:), cst(:), dst(:)
+    integer(i8), allocatable :: tstart(:), ckv(:)
+    real(dp), allocatable :: cp(:, :), cr2(:), dp3(:, :), dr2(:)
     integer(i4) :: gp, a, b, t, m, i, ncand
     integer(i8) :: nw, o, k
     real(dp) :: amin, bmin(3), bmax(3), umin(3), umax(3), rg
@@ -727,7 +728,8 @@ contains
     nneeded = 0
     if (nquery == 0) return
     allocate (nlist(1024, NL), plist(4096, PL), flist(4096, 4), slot(n))
-    allocate (icand(256), istack(64), isub(256))
+    allocate (icand(256), istack(64), isub(256), ckv(256), cp(3, 256), cr2(256), cst(256))
+    allocate (dp3(3, 256), dr2(256), dst(256))
     signed = any(sw < 0.0_dp)                     ! a dipole only where weights change sign
     allocate (tx(ngroup, 3), th(ngroup), tself(ngroup), gacc(ngroup, 3), gpot(ngroup))
     allocate (gnpn(ngroup), gnpp(ngroup), ks(ngroup))
@@ -811,7 +813,7 @@ contains
     !> Interact the buffered group of m targets, scatter the results (and the lists), empty it.
     subroutine flush_group()
       integer(i4) :: q, j, c, tq, q0, q1, nsub
-      real(dp) :: r2, rq2, smin(3), smax(3), rs, g2
+      real(dp) :: r2, rq2, smin(3), smax(3), rs, g2, x1, x2, x3
       if (.not. (amin > 0.0_dp)) amin = 0.0_dp
       call group_interact(n, ncap, spos, sw, sh, node_first, node_count, node_child, node_next, &
                           node_bmin, node_bmax, node_mass, node_absw, node_cen, node_dip, &
@@ -827,10 +829,22 @@ contains
       end do
       if (nsr > 0) then                          ! each target's row, ascending in the key
         if (size(isub) < ncand) then
-          deallocate (isub)
-          allocate (isub(2*ncand))
+          deallocate (isub, ckv, cp, cr2, cst, dp3, dr2, dst)
+          allocate (isub(2*ncand), ckv(2*ncand), cp(3, 2*ncand), cr2(2*ncand), cst(2*ncand))
+          allocate (dp3(3, 2*ncand), dr2(2*ncand), dst(2*ncand))
         end if
-        call sort_by_key(ncand, icand, tkey)
+        ! the candidates sorted by key (packed key * 2^31 + slot: one contiguous int64 sort),
+        ! then packed: positions, squared radii, store indices (-1: not in the store)
+        do i = 1, ncand
+          ckv(i) = int(tkey(icand(i)), i8)*2147483648_i8 + int(i, i8)
+        end do
+        call sort_i8(ncand, ckv)
+        do i = 1, ncand
+          c = icand(int(iand(ckv(i), 2147483647_i8), i4))
+          cp(:, i) = spos(c, :)
+          cr2(i) = merge(srt(c)**2, 0.0_dp, mode == 2)
+          cst(i) = store(perm(c)) - 1
+        end do
         ! sub-groups of SUBGROUP consecutive targets (tree order: compact), each with the
         ! candidates within its reach (the sorted order kept), then each target's exact test
         do q0 = 1, m, SUBGROUP
@@ -845,11 +859,14 @@ contains
           end do
           nsub = 0
           do i = 1, ncand
-            c = icand(i)
-            g2 = sum(max(0.0_dp, smin - spos(c, :), spos(c, :) - smax)**2)
-            if (g2 < max(rs, merge(srt(c), 0.0_dp, mode == 2))**2) then
+            g2 = max(0.0_dp, smin(1) - cp(1, i), cp(1, i) - smax(1))**2 + &
+                 max(0.0_dp, smin(2) - cp(2, i), cp(2, i) - smax(2))**2 + &
+                 max(0.0_dp, smin(3) - cp(3, i), cp(3, i) - smax(3))**2
+            if (g2 < max(rs*rs, cr2(i))) then
               nsub = nsub + 1
-              isub(nsub) = c
+              dp3(:, nsub) = cp(:, i)
+              dr2(nsub) = cr2(i)
+              dst(nsub) = cst(i)
             end if
           end do
           do q = q0, q1
@@ -857,14 +874,16 @@ contains
             j = perm(tq)
             tstart(j) = nw
             rq2 = srt(tq)**2
+            x1 = spos(tq, 1)
+            x2 = spos(tq, 2)
+            x3 = spos(tq, 3)
+            if (nw + nsub > size(work, kind=i8)) call grow_int(work, nw, nw + nsub)
             do i = 1, nsub
-              c = isub(i)
-              r2 = (spos(c, 1) - spos(tq, 1))**2 + (spos(c, 2) - spos(tq, 2))**2 + (spos(c, 3) - spos(tq, 3))**2
-              if (r2 < rq2 .or. (mode == 2 .and. r2 < srt(c)**2)) then
-                if (tkey(c) == 0) ierr = 3
-                if (nw == size(work, kind=i8)) call grow_int(work, nw)
+              r2 = (dp3(1, i) - x1)**2 + (dp3(2, i) - x2)**2 + (dp3(3, i) - x3)**2
+              if (r2 < max(rq2, dr2(i))) then
+                if (dst(i) < 0) ierr = 3
                 nw = nw + 1
-                work(nw) = store(perm(c)) - 1
+                work(nw) = dst(i)
               end if
             end do
             tcnt(j) = int(nw - tstart(j), i4)
@@ -878,52 +897,53 @@ contains
 
   end subroutine walk_tree
 
-  !> Double the integer buffer a, keeping a(1:k).
-  pure subroutine grow_int(a, k)
+  !> Grow the integer buffer a to at least need entries (doubling), keeping a(1:k).
+  pure subroutine grow_int(a, k, need)
     integer(i4), allocatable, intent(inout) :: a(:)
-    integer(i8), intent(in) :: k
+    integer(i8), intent(in) :: k, need
     integer(i4), allocatable :: t(:)
-    allocate (t(2*size(a, kind=i8)))
+    allocate (t(max(need, 2*size(a, kind=i8))))
     t(1:k) = a(1:k)
     call move_alloc(t, a)
   end subroutine grow_int
 
-  !> Sort v(1:k) ascending in key(v) (heapsort; keys distinct for distinct v in the store).
-  pure subroutine sort_by_key(k, v, key)
+  !> Sort a(1:k) ascending (heapsort).
+  pure subroutine sort_i8(k, a)
     integer(i4), intent(in) :: k
-    integer(i4), intent(inout) :: v(:)
-    integer(i4), intent(in) :: key(:)
-    integer(i4) :: i, e, tmp
+    integer(i8), intent(inout) :: a(:)
+    integer(i4) :: i, e
+    integer(i8) :: tmp
     do i = k/2, 1, -1
-      call sift_down(v, key, i, k)
+      call sift_i8(a, i, k)
     end do
     do e = k, 2, -1
-      tmp = v(1)
-      v(1) = v(e)
-      v(e) = tmp
-      call sift_down(v, key, 1_i4, e - 1)
+      tmp = a(1)
+      a(1) = a(e)
+      a(e) = tmp
+      call sift_i8(a, 1_i4, e - 1)
     end do
-  end subroutine sort_by_key
+  end subroutine sort_i8
 
-  !> The heap's sift-down of v(r0) within v(1:last), by key(v).
-  pure subroutine sift_down(v, key, r0, last)
-    integer(i4), intent(inout) :: v(:)
-    integer(i4), intent(in) :: key(:), r0, last
-    integer(i4) :: r, c, t
+  !> The heap's sift-down of a(r0) within a(1:last).
+  pure subroutine sift_i8(a, r0, last)
+    integer(i8), intent(inout) :: a(:)
+    integer(i4), intent(in) :: r0, last
+    integer(i4) :: r, c
+    integer(i8) :: t
     r = r0
     do
       c = 2*r
       if (c > last) exit
       if (c < last) then
-        if (key(v(c + 1)) > key(v(c))) c = c + 1
+        if (a(c + 1) > a(c)) c = c + 1
       end if
-      if (key(v(c)) <= key(v(r))) exit
-      t = v(r)
-      v(r) = v(c)
-      v(c) = t
+      if (a(c) <= a(r)) exit
+      t = a(r)
+      a(r) = a(c)
+      a(c) = t
       r = c
     end do
-  end subroutine sift_down
+  end subroutine sift_i8
 
   !> Acceleration and potential at nt arbitrary points tpos(3, nt) with Plummer softenings
   !> teps(nt) (pair: max of the spline supports), from all tree particles (none excluded).
