@@ -71,7 +71,10 @@ def test_max_steps_warns_and_writes_a_final_snapshot(tmp_path):
 
 
 def test_sigterm_checkpoints_and_the_restart_is_exact(tmp_path):
-    args = ("hydro/soundwave_2d.toml", "--set", "time.t_end=0.6", "--set", "output.times=[]", "--quiet")
+    # t_end 3: the step loop takes ~1.7 s on a quiet machine, so the signal 0.3 s after the first
+    # snapshot arrives inside it (at t_end 0.6 the 0.34-s loop could end first and the signal
+    # then met the default handler of the run's shutdown: exit -15)
+    args = ("hydro/soundwave_2d.toml", "--set", "time.t_end=3.0", "--set", "output.times=[]", "--quiet")
     ref = tmp_path / "ref"
     assert _gpmtree(*args, "--out", str(ref)).returncode == 0
     out = tmp_path / "out"
