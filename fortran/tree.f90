@@ -1316,8 +1316,9 @@ contains
   !> lie within h_i (|x_j - x_i| < h_i, or j = i): the neighbours proper of a list with a skin,
   !> so the result does not depend on the skin or on the order of the row (the time-step
   !> limiter's shortest neighbouring step).  vmin(i) = v(i) when no other entry is inside.
-  subroutine rows_min_within(ndim, ntot, nloc, pos, h, v, offsets, indices, vmin)
-    integer(i4), intent(in) :: ndim, ntot, nloc
+  !> pair = 1: within max(h_i, h_j) instead (the pairs of a symmetric list proper).
+  subroutine rows_min_within(ndim, ntot, nloc, pos, h, v, offsets, indices, vmin, pair)
+    integer(i4), intent(in) :: ndim, ntot, nloc, pair
     real(dp), intent(in) :: pos(ndim, ntot), h(ntot)
     integer(i8), intent(in) :: v(ntot)
     integer(i8), intent(in) :: offsets(nloc + 1)
@@ -1333,7 +1334,7 @@ contains
         j = indices(e) + 1
         if (v(j) >= m) cycle
         d2 = sum((pos(:, j) - pos(:, i))**2)
-        if (d2 < h2) m = v(j)
+        if (d2 < h2 .or. (pair == 1 .and. d2 < h(j)*h(j))) m = v(j)
       end do
       vmin(i) = m
     end do

@@ -395,9 +395,10 @@ def rows_kth_smoothing(pos: np.ndarray, offsets: np.ndarray, indices: np.ndarray
 
 
 def rows_min_within(pos: np.ndarray, h: np.ndarray, v: np.ndarray, offsets: np.ndarray,
-                    indices: np.ndarray) -> np.ndarray:
+                    indices: np.ndarray, pair: bool = False) -> np.ndarray:
     """int64 (nloc,): for each local row, the smallest v (int64, all entries) over its CSR
-    entries within h_i of it, itself included (independent of the list's skin and row order)."""
+    entries within h_i of it (pair: within max(h_i, h_j), the pairs of a symmetric list),
+    itself included (independent of the list's skin and row order)."""
     _check_pos(pos)
     _check(offsets, np.int64, "offsets", (None,))
     _check(indices, np.int32, "indices", (None,))
@@ -407,7 +408,8 @@ def rows_min_within(pos: np.ndarray, h: np.ndarray, v: np.ndarray, offsets: np.n
     out = np.empty(nloc, dtype=np.int64)
     if nloc:
         _kernels.rows_min_within_api(pos=pos, h=h, v=v, offsets=offsets,
-                                     indices=indices if indices.size else np.zeros(1, dtype=np.int32), vmin=out)
+                                     indices=indices if indices.size else np.zeros(1, dtype=np.int32), vmin=out,
+                                     pair=int(bool(pair)))
     return out
 
 

@@ -112,8 +112,9 @@ subroutine rows_kth_smoothing_api(ndim, ntot, nloc, nq, nnz, k, rows, pos, offse
   call rows_kth_smoothing(ndim, ntot, nloc, nq, k, rows, pos, offsets, indices, dk1, h, cnt)
 end subroutine rows_kth_smoothing_api
 
-!> Smallest v over each local row's entries within h_i (gpm_tree rows_min_within).
-subroutine rows_min_within_api(ndim, ntot, nloc, nnz, pos, h, v, offsets, indices, vmin)
+!> Smallest v over each local row's entries within h_i, or with pair = 1 within max(h_i, h_j)
+!> (gpm_tree rows_min_within).
+subroutine rows_min_within_api(ndim, ntot, nloc, nnz, pos, h, v, offsets, indices, vmin, pair)
   use gpm_kinds, only: dp, i4, i8
   use gpm_tree, only: rows_min_within
   implicit none
@@ -124,7 +125,9 @@ subroutine rows_min_within_api(ndim, ntot, nloc, nnz, pos, h, v, offsets, indice
   integer(i8), intent(in) :: offsets(nloc + 1)
   integer(i4), intent(in) :: indices(nnz)
   integer(i8), intent(inout) :: vmin(nloc)
-  call rows_min_within(ndim, ntot, nloc, pos, h, v, offsets, indices, vmin)
+  integer(i4), intent(in) :: pair
+  !f2py integer(i4), optional, intent(in) :: pair = 0
+  call rows_min_within(ndim, ntot, nloc, pos, h, v, offsets, indices, vmin, pair)
 end subroutine rows_min_within_api
 
 !> Node boxes of a built tree for moved particles, topology kept (gpm_tree tree_refit).

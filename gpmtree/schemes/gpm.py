@@ -79,25 +79,26 @@ class GPMConservative(GPM):
     def prepare(self, p: Particles, nl: NeighbourList, phys: Physics, rows=None) -> None:
         p.eos(phys.gamma, phys.isothermal)
         need = None
-        if rows is not None and not self.reconstruct:
+        if rows is not None:
             # the operators the pair sums of rows read (individual time steps): of every particle
             # within whose h an evaluated particle lies (its own row holds it: the list is
-            # symmetric), ghosts too; rows=None: all (the balance needs them all)
+            # symmetric), ghosts too; with the reconstructed viscosity also the slopes of every
+            # pair of an evaluated row, so of every particle within max(h_k, h_j) of one;
+            # rows=None: all (the balance needs them all)
             idle = p.local("idle")
             idle[...] = 1
             idle[rows] = 0
             p.refresh_ghosts(("idle",))
-            need = np.flatnonzero(rows_min_within(p.pos, p.h, p.idle, nl.offsets, nl.indices) == 0).astype(np.int32)
-        # the reconstructed viscosity's velocity gradients come from the same fits; every list
-        # entry's slopes are read (not only the fits an active particle lies in), so with
-        # individual steps too the operators and gradients of all are made (need stays None)
+            need = np.flatnonzero(rows_min_within(p.pos, p.h, p.idle, nl.offsets, nl.indices,
+                                                  pair=self.reconstruct) == 0).astype(np.int32)
+        # the reconstructed viscosity's velocity gradients come from the same fits
         bloc, self._nfall, self._nfail, g = kernels.gpm_operators_and_gradients(
             self.order, p.pos, p.mass, p.h, nl.offsets, nl.indices, p.vel if self.reconstruct else None,
             weight=self.weight, rows=need)
         nb, ndim, n = bloc.shape
         p.bop[:, slice(0, n) if need is None else need] = bloc.reshape(nb * ndim, n, order="F")
         if self.reconstruct:
-            p.gradv[:, :n] = g.reshape(ndim * ndim, n, order="F")
+            p.gradv[:, slice(0, n) if need is None else need] = g.reshape(ndim * ndim, n, order="F")
         # collective: every rank exchanges, ghosts or not
         p.refresh_ghosts(("bop", "gradv") if self.reconstruct else ("bop",))
         if self.balance:

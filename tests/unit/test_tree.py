@@ -395,3 +395,24 @@ def test_input_checks():
         T.kth_distances(tree, pos, 10, 5, np.ones(10, dtype=np.float32))
     with pytest.raises(ValueError, match="leafsize"):
         T.build_tree(pos, rad, leafsize=0)
+
+
+@pytest.mark.parametrize("pair", [False, True])
+def test_rows_min_within_against_brute_force(pair):
+    """The smallest value over each row's entries within h_i (pair: within max(h_i, h_j), the
+    neighbours whose slopes the reconstructed viscosity reads), whatever the list's skin."""
+    rng = np.random.default_rng(5)
+    n, nloc = 600, 400
+    pos = np.asfortranarray(rng.random((3, n)))
+    h = np.ascontiguousarray(rng.uniform(0.05, 0.2, n))
+    v = rng.integers(0, 50, n).astype(np.int64)
+    rad = np.ascontiguousarray(1.3 * h)                    # a list with a skin
+    off, idx = T.neighbours(T.build_tree(pos, rad), pos, rad, nloc, mode="symmetric")
+    got = T.rows_min_within(pos, h, v, off, idx, pair=pair)
+    d = np.sqrt(((pos[:, :nloc, None] - pos[:, None, :]) ** 2).sum(axis=0))
+    reach = np.maximum(h[:nloc, None], h[None, :]) if pair else h[:nloc, None] * np.ones((1, n))
+    inside = d < reach
+    want = np.array([min(v[i], v[inside[i]].min()) for i in range(nloc)])
+    assert np.array_equal(got, want)
+    if pair:   # the wider test finds smaller values somewhere (the case is not vacuous)
+        assert np.any(got < T.rows_min_within(pos, h, v, off, idx))
