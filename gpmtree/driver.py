@@ -291,7 +291,7 @@ class Simulation:
         changed = self._adapt_smoothing(initial, refined.touched if refined is not None else ()) or listed
         p = self.p  # (the store's arrays were replaced)
         self._make_ghosts()
-        walker = next((m for m in self.physics if getattr(m, "cfg", {}).get("walk") == "combined"), None)
+        walker = next((m for m in self.physics if m.cfg.get("walk") == "combined"), None)
         if walker is not None:     # sec. 3.4: the lists from this rebuild's gravity walk
             self.nl = walker.walk_with_lists(self, self.scheme.list_mode, self.skin)
         else:

@@ -238,7 +238,7 @@ class SelfGravity(_Gravity):
         self._mp = None
         self._interactions = np.zeros(0)  # per local particle, of the last walk
         #: the combined walk's gravity, for the evaluation at the rebuild's positions:
-        #: (rebuild count, source positions, GravityResult)
+        #: (rebuild count, this rank's positions then, GravityResult)
         self._cached: tuple | None = None
         self.combined_walks = 0            # rebuilds whose lists came from the gravity walk (this session)
         if scene is not None and self.cfg["walk"] == "combined" and scene["time"]["stepping"] != "global":
@@ -258,14 +258,17 @@ class SelfGravity(_Gravity):
             return p.h[: p.nloc] / grav.SPLINE_H_PER_EPS
         return np.full(p.nloc, float(self.cfg["eps"]))
 
-    def sources(self, sim: "Simulation", with_build: bool = False) -> tuple[np.ndarray, ...]:
+    def sources(self, sim: "Simulation", with_build: bool = False,
+                extra: tuple[np.ndarray, ...] = ()) -> tuple[np.ndarray, ...]:
         """(pos (3, N), mass (N,), eps (N,)) of all particles, this rank's first (in storage
         order), then the other ranks' in rank order; with_build: and their positions at the
-        run's last tree rebuild (3, N), the gravity tree's build positions."""
+        run's last tree rebuild (3, N), the gravity tree's build positions; extra: more (nloc,)
+        rows of the local particles, gathered in the same exchange, as (len(extra), N)."""
         p, n, comm = sim.p, sim.p.nloc, sim.comm
         rows = [p.pos[:, :n], p.mass[:n][None, :], self.softening_length(p)[None, :]]
         if with_build:
             rows.append(p.list_pos0)
+        rows += [np.asarray(x, dtype=np.float64)[None, :] for x in extra]
         cols = np.vstack(rows)
         if comm.size > 1:
             every = comm.allgatherv(cols)
@@ -273,12 +276,14 @@ class SelfGravity(_Gravity):
             r = comm.rank
             cols = np.hstack([every[:, off[r]:off[r + 1]], every[:, :off[r]], every[:, off[r + 1]:]])
         out = (np.asfortranarray(cols[:3]), np.ascontiguousarray(cols[3]), np.ascontiguousarray(cols[4]))
-        return out + ((np.asfortranarray(cols[5:8]),) if with_build else ())
+        nx = 8 if with_build else 5
+        return out + ((np.asfortranarray(cols[5:8]),) if with_build else ()) + ((cols[nx:],) if extra else ())
 
-    def _prepare_walk(self, sim: "Simulation", rebuilds: int) -> tuple[np.ndarray, dict]:
+    def _prepare_walk(self, sim: "Simulation", rebuilds: int,
+                      extra: tuple[np.ndarray, ...] = ()) -> tuple[dict, np.ndarray | None]:
         """Sources, tree (built at the run's rebuild count `rebuilds` from that rebuild's
-        positions, refitted between) and multipoles; returns the sources' positions and the
-        walk's keyword arguments."""
+        positions, refitted between) and multipoles; returns the walk's keyword arguments and
+        the sources' extra rows (sources(), None without)."""
         from gpmtree.tree import build_tree, refit_tree
 
         c = self.cfg
@@ -288,7 +293,7 @@ class SelfGravity(_Gravity):
         # and between rebuilds its node boxes and multipoles follow the particles (sec. 3.4):
         # every node keeps its particles, the opening criterion uses their current extent
         fresh = self._tree is None or self._built != rebuilds
-        got = self.sources(sim, with_build=fresh)
+        got = self.sources(sim, with_build=fresh, extra=extra)
         pos, m, eps = got[:3]
         if fresh:
             self._tree = build_tree(got[3], np.zeros(pos.shape[1]), reuse=self._tree)
@@ -298,8 +303,9 @@ class SelfGravity(_Gravity):
         aold = None
         if c["criterion"] == "relative":
             aold = np.ascontiguousarray(np.sqrt(np.sum(sim.p.gacc[:, :n] ** 2, axis=0)))
-        return pos, {"G": float(c["G"]), "theta": float(c["theta"]), "criterion": str(c["criterion"]),
-                     "alpha": float(c["alpha"]), "aold": aold, "order": int(c["order"])}
+        kw = {"G": float(c["G"]), "theta": float(c["theta"]), "criterion": str(c["criterion"]),
+              "alpha": float(c["alpha"]), "aold": aold, "order": int(c["order"])}
+        return kw, (got[-1] if extra else None)
 
     def walk_with_lists(self, sim: "Simulation", mode: str, skin: float):
         """Sec. 3.4's one walk, at a tree rebuild (gravity.walk = "combined"): the gravity tree of
@@ -310,20 +316,13 @@ class SelfGravity(_Gravity):
         (and records the build's positions and radii for the validity check, as that does)."""
         from gpmtree.neighbours import NeighbourList, row_order
 
-        p, comm = sim.p, sim.comm
+        p = sim.p
         n = p.nloc
         rad = np.ascontiguousarray(p.h * (1.0 + skin))
         rebuilds = sim.counters.rebuilds + 1       # the count once this rebuild is done
         p.list_pos0 = p.pos[:, :n].copy(order="F")   # the tree's build positions (sources())
-        pos, kw = self._prepare_walk(sim, rebuilds)
-        # every source's search radius and ID (this rank's first, as sources() orders them)
-        ids = p.ids[:n].astype(np.int64)
-        cols = np.vstack([rad[:n], ids.astype(np.float64)])
-        if comm.size > 1:
-            every = comm.allgatherv(cols)
-            off = np.concatenate([[0], np.cumsum(comm.allgather_counts(n))])
-            r = comm.rank
-            cols = np.hstack([every[:, off[r]:off[r + 1]], every[:, :off[r]], every[:, off[r + 1]:]])
+        # with the sources, every source's search radius and ID (IDs as float64: exact below 2^53)
+        kw, cols = self._prepare_walk(sim, rebuilds, extra=(rad[:n], p.ids[:n].astype(np.float64)))
         srad = np.ascontiguousarray(cols[0])
         sids = cols[1].astype(np.int64)
         # the store index of each source (its own particles first; remote ones among the ghosts)
@@ -337,7 +336,7 @@ class SelfGravity(_Gravity):
             store[n:][hit] = (n + order[at[hit]]).astype(np.int32)
         res, offsets, indices = grav.accelerations_and_lists(self._tree, self._mp, n, srad, mode, store,
                                                              row_order(p), **kw)
-        self._cached = (rebuilds, pos.copy(), res)
+        self._cached = (rebuilds, p.pos[:, :n].copy(), res)
         self.combined_walks += 1
         p.list_radius = rad[:n].copy()
         return NeighbourList(offsets, indices.copy(), mode)
@@ -346,12 +345,12 @@ class SelfGravity(_Gravity):
         n = sim.p.nloc
         cached, self._cached = self._cached, None
         hit = (cached is not None and rows is None and cached[0] == sim.counters.rebuilds
-               and np.array_equal(cached[1][:, :n], sim.p.pos[:, :n]))
+               and np.array_equal(cached[1], sim.p.pos[:, :n]))
         # collective (the walk's allgather): every rank's own particles where they were walked
         if sim.comm.allreduce_min(float(hit)) > 0.0:
             res = cached[2]     # the combined walk of this rebuild, at these positions
         else:
-            _, kw = self._prepare_walk(sim, sim.counters.rebuilds)
+            kw, _ = self._prepare_walk(sim, sim.counters.rebuilds)
             res = grav.accelerations(self._tree, self._mp, n, rows=rows, **kw)
         if self._interactions.size != n:
             self._interactions = np.zeros(n)
