@@ -36,7 +36,8 @@ module gpm_gpm
   integer, parameter :: nbx = 20
   real(dp), parameter :: pi = 3.14159265358979323846_dp
   public :: nbasis, gpm_fit_fields, gpm_hydro, gpm_operators, gpm_hydro_conservative, max_row, &
-            gpm_balance_residual, gpm_balance_weights, gpm_balance_apply
+            gpm_balance_residual, gpm_balance_weights, gpm_balance_apply, gpm_pair_vectors, &
+            gpm_pair_divergence, gpm_pair_adjoint
 
 contains
 
@@ -1385,6 +1386,106 @@ contains
       end do
     end do
   end subroutine gpm_balance_apply
+
+  !> The pair vectors of the conservative form's fitted divergence and of its adjoint, for the
+  !> discrete projection of the divergence cleaning (gpmtree/physics/cleaning.py), along the
+  !> symmetric list of the nloc local particles (bop of local particles and ghosts):
+  !>   gkj(:, kk) = G_kj (r_kj < h_k, else 0),  ajk(:, kk) = (V_j/V_k) G_jk (r_kj < h_j, else 0),
+  !>   gsum(:, k) = sum_j G_kj,
+  !> (zero for the self entry), with G_kj = pair_operator(B_k, (x_j - x_k)/h_k, m_j W_kj/h_k) as in
+  !> gpm_hydro_conservative.  Then (gpm_pair_divergence, gpm_pair_adjoint)
+  !>   (D u)_k = sum_j G_kj.(u_j - u_k)   (the conservative form's div u, its divb for u = b),
+  !>   (D* psi)_k = sum_j (V_j/V_k) G_jk psi_j - psi_k sum_j G_kj,
+  !> D* the adjoint of D in the volume-weighted inner product <a, c> = sum_k V_k a_k c_k, so that
+  !> D D* is symmetric positive semi-definite in it (conjugate gradients apply).
+  subroutine gpm_pair_vectors(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, &
+                              indices, gkj, ajk, gsum)
+    integer, intent(in) :: ndim, ntot, nloc, order, nbo
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot), wcut, bop(nbo, ndim, ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz)
+    real(dp), intent(out) :: gkj(ndim, nnz), ajk(ndim, nnz), gsum(ndim, nloc)
+    integer :: k, j, d
+    integer(i8) :: kk
+    real(dp) :: dx(3), g(3), u(1, 3), r2, hk, hj, vk, wk, wj
+
+    do k = 1, nloc
+      hk = h(k)
+      vk = mass(k)/rho(k)
+      gsum(:, k) = 0.0_dp
+      do kk = offsets(k) + 1, offsets(k + 1)
+        j = indices(kk) + 1
+        gkj(:, kk) = 0.0_dp
+        ajk(:, kk) = 0.0_dp
+        if (j == k) cycle
+        r2 = 0.0_dp
+        do d = 1, ndim
+          dx(d) = pos(d, j) - pos(d, k)
+          r2 = r2 + dx(d)*dx(d)
+        end do
+        hj = h(j)
+        if (r2 < hk*hk) then
+          wk = exp(-4.0_dp*r2/(hk*hk)) - wcut
+          u(1, 1:ndim) = dx(1:ndim)/hk
+          call pair_operator(ndim, order, nbo, bop(:, :, k), u, mass(j)*wk/hk, g)
+          gkj(:, kk) = g(1:ndim)
+          gsum(:, k) = gsum(:, k) + g(1:ndim)
+        end if
+        if (r2 < hj*hj) then
+          wj = exp(-4.0_dp*r2/(hj*hj)) - wcut
+          u(1, 1:ndim) = -dx(1:ndim)/hj
+          call pair_operator(ndim, order, nbo, bop(:, :, j), u, mass(k)*wj/hj, g)
+          ajk(:, kk) = (mass(j)/rho(j))/vk*g(1:ndim)
+        end if
+      end do
+    end do
+  end subroutine gpm_pair_vectors
+
+  !> (D u)_k = sum_j G_kj.(u_j - u_k) for the nloc local particles, gkj of gpm_pair_vectors (same
+  !> list), u covering local particles and ghosts.
+  subroutine gpm_pair_divergence(ndim, ntot, nloc, nnz, gkj, offsets, indices, u, div)
+    integer, intent(in) :: ndim, ntot, nloc
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: gkj(ndim, nnz), u(ndim, ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz)
+    real(dp), intent(out) :: div(nloc)
+    integer :: k, j
+    integer(i8) :: kk
+    real(dp) :: s
+
+    do k = 1, nloc
+      s = 0.0_dp
+      do kk = offsets(k) + 1, offsets(k + 1)
+        j = indices(kk) + 1
+        s = s + dot_product(gkj(:, kk), u(:, j) - u(:, k))
+      end do
+      div(k) = s
+    end do
+  end subroutine gpm_pair_divergence
+
+  !> (D* psi)_k = sum_j (V_j/V_k) G_jk psi_j - psi_k sum_j G_kj for the nloc local particles
+  !> (gpm_pair_vectors' ajk and gsum, same list), psi covering local particles and ghosts.
+  subroutine gpm_pair_adjoint(ndim, ntot, nloc, nnz, ajk, gsum, offsets, indices, psi, w)
+    integer, intent(in) :: ndim, ntot, nloc
+    integer(i8), intent(in) :: nnz
+    real(dp), intent(in) :: ajk(ndim, nnz), gsum(ndim, nloc), psi(ntot)
+    integer(i8), intent(in) :: offsets(nloc + 1)
+    integer(i4), intent(in) :: indices(nnz)
+    real(dp), intent(out) :: w(ndim, nloc)
+    integer :: k
+    integer(i8) :: kk
+    real(dp) :: s(3)
+
+    do k = 1, nloc
+      s(1:ndim) = 0.0_dp
+      do kk = offsets(k) + 1, offsets(k + 1)
+        s(1:ndim) = s(1:ndim) + ajk(:, kk)*psi(indices(kk) + 1)
+      end do
+      w(:, k) = s(1:ndim) - psi(k)*gsum(:, k)
+    end do
+  end subroutine gpm_pair_adjoint
 
 end module gpm_gpm
 

@@ -281,3 +281,34 @@ def gpm_balance_apply(s, x, offsets, indices) -> np.ndarray:
     check("offsets", offsets, I64)
     check("indices", indices, I32)
     return _k.gpm_balance_apply_api(x, s, offsets, indices)
+
+
+def gpm_pair_vectors(order, pos, mass, rho, h, bop, offsets, indices,
+                     weight: str = "gaussian") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The conservative form's pair vectors along a symmetric list (fortran/gpm.f90
+    gpm_pair_vectors): gkj (ndim, nnz) = G_kj, ajk (ndim, nnz) = (V_j/V_k) G_jk, gsum (ndim,
+    nloc) = sum_j G_kj, bop (nb, ndim, ntot) with the ghosts' columns refreshed."""
+    for n, a in (("pos", pos), ("mass", mass), ("rho", rho), ("h", h), ("bop", bop)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    return _k.gpm_pair_vectors_api(order, pos, mass, rho, h, weight_cut(weight), bop, offsets, indices)
+
+
+def gpm_pair_divergence(gkj, u, offsets, indices) -> np.ndarray:
+    """(D u)_k = sum_j G_kj.(u_j - u_k) (nloc,), u (ndim, ntot), gkj of gpm_pair_vectors."""
+    check("gkj", gkj, F64)
+    check("u", u, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    return _k.gpm_pair_divergence_api(gkj, offsets, indices, u)
+
+
+def gpm_pair_adjoint(ajk, gsum, psi, offsets, indices) -> np.ndarray:
+    """(D* psi)_k = sum_j (V_j/V_k) G_jk psi_j - psi_k sum_j G_kj (ndim, nloc), psi (ntot,): the
+    adjoint of gpm_pair_divergence in the volume-weighted inner product."""
+    for n, a in (("ajk", ajk), ("gsum", gsum), ("psi", psi)):
+        check(n, a, F64)
+    check("offsets", offsets, I64)
+    check("indices", indices, I32)
+    return _k.gpm_pair_adjoint_api(ajk, gsum, offsets, indices, psi)

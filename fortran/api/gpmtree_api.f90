@@ -326,3 +326,44 @@ subroutine exact_chunks_api(n, k, levels, bits, x, e, out)
   integer(i8), intent(out) :: out(levels, k)
   call exact_chunks(n, k, levels, bits, x, e, out)
 end subroutine exact_chunks_api
+
+subroutine gpm_pair_vectors_api(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, &
+                                indices, gkj, ajk, gsum)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_pair_vectors
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc, order, nbo
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: pos(ndim, ntot), mass(ntot), rho(ntot), h(ntot), wcut, bop(nbo, ndim, ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: gkj(ndim, nnz), ajk(ndim, nnz), gsum(ndim, nloc)
+  call gpm_pair_vectors(ndim, ntot, nloc, order, pos, mass, rho, h, wcut, nbo, bop, nnz, offsets, indices, &
+                        gkj, ajk, gsum)
+end subroutine gpm_pair_vectors_api
+
+subroutine gpm_pair_divergence_api(ndim, ntot, nloc, nnz, gkj, offsets, indices, u, div)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_pair_divergence
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: gkj(ndim, nnz), u(ndim, ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: div(nloc)
+  call gpm_pair_divergence(ndim, ntot, nloc, nnz, gkj, offsets, indices, u, div)
+end subroutine gpm_pair_divergence_api
+
+subroutine gpm_pair_adjoint_api(ndim, ntot, nloc, nnz, ajk, gsum, offsets, indices, psi, w)
+  use gpm_kinds, only: dp, i4, i8
+  use gpm_gpm, only: gpm_pair_adjoint
+  implicit none
+  integer, intent(in) :: ndim, ntot, nloc
+  integer(i8), intent(in) :: nnz
+  real(dp), intent(in) :: ajk(ndim, nnz), gsum(ndim, nloc), psi(ntot)
+  integer(i8), intent(in) :: offsets(nloc + 1)
+  integer(i4), intent(in) :: indices(nnz)
+  real(dp), intent(out) :: w(ndim, nloc)
+  call gpm_pair_adjoint(ndim, ntot, nloc, nnz, ajk, gsum, offsets, indices, psi, w)
+end subroutine gpm_pair_adjoint_api

@@ -6,8 +6,9 @@ pressure in centrifugal balance, uniform density) winds a weak uniform field b0 
 flow map; with |b|^2/8pi << P the field is kinematic and b(x, t) is known exactly.  Errors:
 |b - b_exact(x, t)|/b0 over the particles (rms, max) and the fractions of the vortex's kinetic
 energy and angular momentum about the centre left (the paper: SPH's vortex stops after about a
-quarter turn).  2-D; the exponent a = 1 as printed (see gpmtree.analysis.vortex for the 1/2
-that the text's "one turn in 10.47" needs).
+quarter turn).  2-D, or 3-D as a slab (the same vortex in x-y, uniform along z, v_z = b_z = 0:
+for the 3-D-only Poisson cleaning of issue 12); the exponent a = 1 as printed (see
+gpmtree.analysis.vortex for the 1/2 that the text's "one turn in 10.47" needs).
 """
 
 from __future__ import annotations
@@ -44,18 +45,27 @@ def vortex(scene: Scene) -> Vortex:
 def initial_conditions(scene: Scene, start: int = 0, stop: int | None = None) -> Setup:
     from gpmtree.scene import SceneError
 
-    if int(scene["domain"]["dim"]) != 2:
-        raise SceneError(f"{scene.path}: problem 'mhd_vortex' is 2-D (domain.dim = 2)")
+    if int(scene["domain"]["dim"]) not in (2, 3):
+        raise SceneError(f"{scene.path}: problem 'mhd_vortex' is 2-D or a 3-D slab (domain.dim = 2 or 3), "
+                         f"got domain.dim = {scene['domain']['dim']}")
     pos, vol = default_positions(scene, start, stop)
-    s = vortex(scene).initial_state(pos)
-    fields = {"b": np.asfortranarray(s["b"])} if scene["physics"]["mhd"] else {}
-    return Setup(pos, vol, s["rho"], np.asfortranarray(s["vel"]), s["u"], fields=fields)
+    s = vortex(scene).initial_state(pos[:2])
+    fields = {"b": _pad(s["b"], pos.shape[0])} if scene["physics"]["mhd"] else {}
+    return Setup(pos, vol, s["rho"], _pad(s["vel"], pos.shape[0]), s["u"], fields=fields)
+
+
+def _pad(a: np.ndarray, ndim: int) -> np.ndarray:
+    """A planar (2, n) vector field as (ndim, n), zero along z in a 3-D slab."""
+    out = np.zeros((ndim, a.shape[1]), order="F")
+    out[:2] = a
+    return out
 
 
 def reference(scene: Scene, x: np.ndarray, t: float) -> dict[str, np.ndarray]:
     vx = vortex(scene)
-    r, _ = vx.polar(x)
-    return {"vel": vx.velocity(x), "P": vx.pressure(r), "b": vx.field(x, t)}
+    r, _ = vx.polar(x[:2])
+    d = x.shape[0]
+    return {"vel": _pad(vx.velocity(x[:2]), d), "P": vx.pressure(r), "b": _pad(vx.field(x[:2], t), d)}
 
 
 def _spin(vx: Vortex, m: np.ndarray, x: np.ndarray, v: np.ndarray, comm) -> np.ndarray:
@@ -74,7 +84,7 @@ def errors(scene: Scene, state: State, t: float, red: Reducer | None = None) -> 
     out = {"kinetic_energy_left": float(k1 / k0), "angular_momentum_left": float(l1 / l0)}
     b = state.extra.get("b")
     if b is not None:
-        e = np.sqrt(np.sum((b[:2] - vx.field(state.pos, t)) ** 2, axis=0)) / vx.b0
+        e = np.sqrt(np.sum((b[:2] - vx.field(state.pos[:2], t)) ** 2, axis=0) + np.sum(b[2:] ** 2, axis=0)) / vx.b0
         out.update({"b_err_rms": float(np.sqrt(red.mean(e * e))), "b_err_max": red.amax(e)})
     return out
 
@@ -91,7 +101,7 @@ def plot(scene: Scene, records: list[State], path) -> None:
     f = records[-1]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.5))
     if "b" in f.extra:
-        ex = vx.field(f.pos, f.t)
+        ex = vx.field(f.pos[:2], f.t)
         a1.quiver(f.pos[0], f.pos[1], ex[0], ex[1], color="0.6", scale=None, width=0.003, label="exact")
         a1.quiver(f.pos[0], f.pos[1], f.extra["b"][0], f.extra["b"][1], color="C0", scale=None, width=0.002,
                   label="particles")

@@ -20,12 +20,14 @@ SCENE = "mhd/orszag_tang_3d.toml"
 BASE = ["particles.n=[24,24,4]", "domain.box=[1.0,1.0,0.16666666666666666]", "smoothing.h=0.1",
         "time.t_end=0.02", "output.times=[]", "output.plots=false"]
 CLEAN = ["physics.cleaning=poisson", "cleaning.ngroup=1"]
+DISCRETE = CLEAN + ["cleaning.discrete_iterations=20"]
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = {}
-    for name, extra, np_ in (("none", [], None), ("clean", CLEAN, None), ("clean2", CLEAN, 2)):
+    for name, extra, np_ in (("none", [], None), ("clean", CLEAN, None), ("clean2", CLEAN, 2),
+                             ("discrete", DISCRETE, None), ("discrete2", DISCRETE, 2)):
         d = tmp_path_factory.mktemp(name)
         out[name] = (launch_scene(SCENE, BASE + extra, np_, d), d)
     return out
@@ -50,8 +52,11 @@ def test_cleaning_lowers_the_divergence_and_keeps_the_energy(runs):
     assert abs(e1["magnetic_over_initial"] / e0["magnetic_over_initial"] - 1) < 1e-2
 
 
-def test_two_ranks_give_the_bits_of_one(runs):
-    (m1, d1), (m2, d2) = runs["clean"], runs["clean2"]
+@pytest.mark.parametrize("case", ["clean", "discrete"])
+def test_two_ranks_give_the_bits_of_one(runs, case):
+    """The discrete projection too: its halo exchanges, per-row pair sums in the lists' global
+    order and reproducible global dot products make it rank-count independent."""
+    (m1, d1), (m2, d2) = runs[case], runs[case + "2"]
     assert m2["ranks"] == 2 and m1["steps"] == m2["steps"]
     name = "snap_001.hdf5"
     names = ("pos", "vel", "bfield", "rho", "u")
@@ -59,3 +64,18 @@ def test_two_ranks_give_the_bits_of_one(runs):
     for k in a:
         assert np.array_equal(a[k], b[k]), k
     assert m1["monitors"]["final"] == m2["monitors"]["final"]
+
+
+def test_discrete_projection_runs_and_books_its_energy(runs):
+    """cleaning.discrete_iterations: after the tree projection, the field projected onto the
+    conservative form's discretely divergence-free fields (20 conjugate-residual iterations).
+    At t = 0.02 the divergence is the smooth start's and the two cleanings end alike (measured
+    4.4e-4 and 4.6e-4): the gain comes after the shocks (tests/regression/test_cleaning_runs.py)."""
+    (m1, _), (m3, _) = runs["clean"], runs["discrete"]
+    f = m3["monitors"]["final"]
+    print(f"divb_mean tree {m1['monitors']['final']['divb_mean']:.3e}, tree + discrete {f['divb_mean']:.3e}; "
+          f"iterations {f['cleaning_iterations']}, largest final residual {f['cleaning_residual']:.2e}")
+    assert f["cleaning_iterations"] == 20 * f["cleanings"] and 0.0 < f["cleaning_residual"] < 1.0
+    assert f["divb_mean"] < 2.0 * m1["monitors"]["final"]["divb_mean"]
+    assert abs(m3["conservation"]["energy_rel"]) < 1e-4     # the removed energy is booked
+    assert abs(m3["conservation"]["momentum_x_rel"]) < 1e-12

@@ -141,6 +141,55 @@ def test_linear_waves_keep_their_results_with_cleaning_on(mode, angle):
     assert m["monitors"]["max_over_run"]["divb_max"] < 1e-10
 
 
+def test_discrete_projection_after_the_shocks_of_orszag_tang():
+    """The 3-D Orszag-Tang scene reduced to 24 x 24 x 4 (h = 0.1) to t = 0.3, the cleaning every 16
+    steps, the tree alone against the tree + 30 discrete iterations.  Measured: mean h|div b|/|b|
+    at t = 0.3 0.036 against 0.0098 (0.27x; at the scene's 96^2 x 4 to t = 0.5 0.028 against
+    3.1e-3, README), total energy 2.5e-5 / 4.8e-6 (the removed magnetic energy booked), E_mag/E_mag(0)
+    1.532 / 1.462 (at this resolution the discrete step removes 5 % of the magnetic energy; 0.6 %
+    at the scene's), 8.8 s / 11.5 s."""
+    from conftest import run_scene
+
+    base = ("particles.n=[24,24,4]", "domain.box=[1.0,1.0,0.16666666666666666]", "smoothing.h=0.1",
+            "time.t_end=0.3", "output.times=[]", "output.plots=false", "physics.cleaning=poisson",
+            "cleaning.every=16")
+    out = {d: run_scene("mhd/orszag_tang_3d.toml", *base, f"cleaning.discrete_iterations={d}")[1] for d in (0, 30)}
+    d0, d1 = (out[d]["monitors"]["final"]["divb_mean"] for d in (0, 30))
+    print(f"divb_mean tree {d0:.3e}, tree + discrete {d1:.3e} ({d1 / d0:.2f}x)")
+    assert d1 < 0.5 * d0, (d0, d1)
+    for m in out.values():
+        assert abs(m["conservation"]["energy_rel"]) < 1e-4
+    e0, e1 = (out[d]["errors"]["magnetic_over_initial"] for d in (0, 30))
+    assert abs(e1 / e0 - 1.0) < 0.07, (e0, e1)
+
+
+VORTEX_SLAB = ("domain.dim=3", "domain.box=[1.0,1.0,0.0625]", "domain.periodic=[true,true,true]",
+               "particles.n=[32,32,2]", "smoothing.h=0.09", "time.t_end=0.6", "output.times=[]",
+               "output.plots=false", "physics.alpha=0", "physics.beta=0")
+
+
+def test_vortex_keeps_its_results_with_cleaning_on():
+    """Item 1's "the vortex keeps its results": the magnetized vortex of tests/regression/
+    test_mhd.py as a 3-D slab (the cleaning is 3-D; 32 x 32 x 2 pseudo-random particles, h = 0.09,
+    ~100 neighbours), with and without the cleaning, the 2-D test's tolerances.  Measured: b error
+    rms 0.0197 b0 with / 0.0199 without (2-D: 0.037), kinetic energy 0.9989 both, angular momentum
+    1.00016 both, mean h|div b|/|b| 4.2e-4 with / 1.4e-3 without."""
+    from conftest import run_scene
+
+    out = {}
+    for c in ("none", "poisson"):
+        _, m = run_scene("mhd/vortex.toml", *VORTEX_SLAB, f"physics.cleaning={c}")
+        out[c] = m
+    e0, e1 = out["none"]["errors"], out["poisson"]["errors"]
+    assert out["poisson"]["monitors"]["final"]["cleanings"] >= 1
+    for e in (e0, e1):
+        assert e["b_err_rms"] < 0.1, e
+        assert e["kinetic_energy_left"] > 0.99 and abs(e["angular_momentum_left"] - 1.0) < 2e-3, e
+    assert abs(e1["b_err_rms"] - e0["b_err_rms"]) < 0.1 * e0["b_err_rms"], (e0, e1)
+    d0, d1 = (out[c]["monitors"]["final"]["divb_mean"] for c in ("none", "poisson"))
+    assert d1 < 0.5 * d0, (d0, d1)
+
+
 def test_cleaning_with_individual_time_steps():
     """Individual steps: the projection acts on the current (predicted) field with its divergence
     fitted now, and moves each particle's start-of-step field by the same amount, so the
@@ -160,3 +209,32 @@ def test_cleaning_with_individual_time_steps():
     d1 = float(np.mean(np.abs(cl.fitted_divb(sim)) * p.h[:n] / np.linalg.norm(p.b[:, :n], axis=0)))
     assert d0 / d1 > 6.0, (d0, d1)
     assert np.allclose(p.b[:, :n] - p.b_0[:, :n], gap, rtol=0, atol=1e-12)
+
+
+def test_discrete_projection_removes_what_the_tree_cannot_see():
+    """cleaning.discrete_iterations (beyond the paper): after the tree projection, conjugate
+    residuals on D D* mu = -D b project b onto the conservative form's discretely divergence-free
+    fields.  Measured (16^3, 10 iterations): the injected field 0.194 -> 8.8e-4 (220x in one
+    application, against the tree's 8.9x), the divergence-free field's own fitted divergence (the
+    tree's floor, 1.4e-3) -> 7.9e-4, the divergence-free field changed by 2.9e-3 |b| (median) —
+    the price: the discrete projection changes the field at the kernel scale to zero its fitted
+    divergence (30 iterations: 5.2e-4, 8.5e-3 |b|; 100: 1.2e-4, 1.8e-2 |b|)."""
+    s = _sim("cleaning.discrete_iterations=10")
+    p, n = s.p, s.p.nloc
+    bdf, gpsi = _fields(s)
+    cl = _cleaner(s)
+    p.b[:, :n] = bdf + gpsi
+    d0 = _divb_mean(s)
+    cl.apply(s)
+    d1 = _divb_mean(s)
+    print(f"tree + 10 discrete iterations: {d0:.3e} -> {d1:.3e} ({d0 / d1:.1f}x), residual {cl.residual:.2e}")
+    assert d0 / d1 > 50.0, (d0, d1)          # the tree alone: 8.9x (test above)
+    assert cl.iterations == 10 and cl.residual < 1.0
+    p.b[:, :n] = bdf
+    e0 = _divb_mean(s)
+    cl.apply(s)
+    e1 = _divb_mean(s)
+    change = np.median(np.linalg.norm(p.b[:, :n] - bdf, axis=0) / np.linalg.norm(bdf, axis=0))
+    print(f"divergence-free field: {e0:.3e} -> {e1:.3e}, changed by {change:.2e} |b|")
+    assert e1 < 0.75 * e0, (e0, e1)          # the tree alone: 1.42e-3 -> 1.38e-3
+    assert change < 1e-2, change

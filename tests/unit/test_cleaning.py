@@ -195,6 +195,12 @@ OT3 = RUNS / "mhd" / "orszag_tang_3d.toml"
     (OT3, ("physics.cleaning=poisson", "domain.periodic=[true,true,false]"), "mixed"),
     (OT3, ("physics.cleaning=poisson", "cleaning.passes=0"), r"cleaning\.passes"),
     (OT3, ("physics.cleaning=projection",), r"physics\.cleaning"),
+    (OT3, ("physics.cleaning=poisson", "cleaning.discrete_iterations=10", "scheme.form=gradient"),
+     r"cleaning\.discrete_iterations = 10 needs scheme\.form = 'conservative'"),
+    (OT3, ("physics.cleaning=poisson", "cleaning.discrete_iterations=10", "scheme.balance=true"),
+     r"without scheme\.balance"),
+    (OT3, ("physics.cleaning=poisson", "cleaning.discrete_tol=1e-4"), r"cleaning\.discrete_tol = 0\.0001 has no effect"),
+    (OT3, ("physics.cleaning=poisson", "cleaning.discrete_iterations=-1"), r"cleaning\.discrete_iterations"),
 ])
 def test_bad_cleaning_input(scene, items, msg):
     from gpmtree.problems import problem_schema
