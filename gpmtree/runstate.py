@@ -50,6 +50,11 @@ class Counters:
     merges: int = 0  # particle pairs merged (gpmtree.refine)
     splits: int = 0  # particles split in two
     updates: int = 0  # particle updates: active particles summed over steps (global: N per step)
+    # divergence cleaning (gpmtree.physics.cleaning): applications, discrete-projection
+    # iterations summed over them, the largest final relative residual of those solves
+    cleanings: int = 0
+    cleaning_iterations: int = 0
+    cleaning_residual: float = 0.0
     wall: dict = field(default_factory=lambda: {"rebuild": 0.0, "rates": 0.0, "step": 0.0, "output": 0.0,
                                                 "halo_refresh": 0.0, "prepare": 0.0, "kernel": 0.0,
                                                 "checkpoint": 0.0})

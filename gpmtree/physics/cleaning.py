@@ -165,9 +165,6 @@ class PoissonCleaning(PhysicsModule):
     def __init__(self, scene=None):
         super().__init__(scene)
         self._cache = cl.PeriodicGreen()
-        self.count = 0
-        self.iterations = 0
-        self.residual = 0.0
 
     def fields(self, ndim: int) -> list[Field]:
         return [Field("clean_de", ghost=False, doc="magnetic energy removed by the cleaning (cumulative)")]
@@ -254,7 +251,7 @@ class PoissonCleaning(PhysicsModule):
             if sim.bins is not None:
                 p.b_0[:, :n] += delta
         p.clean_de[:n] += e0 - vol * np.sum(p.b[:, :n] ** 2, axis=0) / (2.0 * FOUR_PI)
-        self.count += 1
+        sim.counters.cleanings += 1
         w = sim.counters.wall
         w["cleaning"] = w.get("cleaning", 0.0) + time.perf_counter() - t0
 
@@ -292,14 +289,14 @@ class PoissonCleaning(PhysicsModule):
         res = -kernels.gpm_pair_divergence(gkj, np.asfortranarray(p.b), nl.offsets, nl.indices)
         mu, it, rel = conjugate_residual(res, apply, dots, tol=float(self.cfg["discrete_tol"]),
                                          maxiter=int(self.cfg["discrete_iterations"]))
-        self.iterations += it
-        self.residual = max(self.residual, rel)
+        sim.counters.cleaning_iterations += it
+        sim.counters.cleaning_residual = max(sim.counters.cleaning_residual, float(rel))
         return kernels.gpm_pair_adjoint(ajk, gsum, full(mu), nl.offsets, nl.indices)
 
     def monitor(self, sim: "Simulation") -> dict[str, float]:
         from gpmtree.parallel.reduce import exact_sum
 
-        p = sim.p
-        return {"cleanings": float(self.count), "cleaning_energy": exact_sum(sim.comm, p.clean_de[: p.nloc]),
-                "cleaning_iterations": float(self.iterations), "cleaning_residual": float(self.residual)}
+        p, c = sim.p, sim.counters   # the counters are the run state's: a restart continues them
+        return {"cleanings": float(c.cleanings), "cleaning_energy": exact_sum(sim.comm, p.clean_de[: p.nloc]),
+                "cleaning_iterations": float(c.cleaning_iterations), "cleaning_residual": c.cleaning_residual}
 

@@ -227,9 +227,10 @@ def test_discrete_projection_removes_what_the_tree_cannot_see():
     d0 = _divb_mean(s)
     cl.apply(s)
     d1 = _divb_mean(s)
-    print(f"tree + 10 discrete iterations: {d0:.3e} -> {d1:.3e} ({d0 / d1:.1f}x), residual {cl.residual:.2e}")
+    print(f"tree + 10 discrete iterations: {d0:.3e} -> {d1:.3e} ({d0 / d1:.1f}x), "
+          f"residual {s.counters.cleaning_residual:.2e}")
     assert d0 / d1 > 50.0, (d0, d1)          # the tree alone: 8.9x (test above)
-    assert cl.iterations == 10 and cl.residual < 1.0
+    assert s.counters.cleaning_iterations == 10 and s.counters.cleaning_residual < 1.0
     p.b[:, :n] = bdf
     e0 = _divb_mean(s)
     cl.apply(s)

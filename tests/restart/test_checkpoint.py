@@ -47,6 +47,12 @@ CASES = {
     # solve) come back from the checkpoint
     "mhd_balanced": ("mhd/vortex.toml", "particles.n=[16,16]", "smoothing.h=0.246", "scheme.form=conservative",
                      "scheme.balance=true", "time.t_end=0.15", "output.times=[0.05]"),
+    # divergence cleaning (tree + discrete projection, 3-D slab): its counters come back with the
+    # run state (the monitors in conservation, compared below, sum over the whole run)
+    "mhd_cleaning": ("mhd/vortex.toml", "domain.dim=3", "domain.box=[1.0,1.0,0.125]",
+                     "domain.periodic=[true,true,true]", "particles.n=[16,16,2]", "smoothing.h=0.18",
+                     "scheme.form=conservative", "physics.cleaning=poisson", "cleaning.every=5",
+                     "cleaning.discrete_iterations=4", "time.t_end=0.15", "output.times=[0.05]"),
 }
 
 
@@ -103,6 +109,7 @@ def test_restart_is_bit_identical(runs, name, tmp_path):
         assert m["steps"] == mref["steps"] and m["restarts"] == 1
         assert m["errors"] == mref["errors"]
         assert m["conservation"] == mref["conservation"]
+        assert m["monitors"] == mref["monitors"]   # e.g. the cleaning's counters over the whole run
 
 
 def test_keep_prunes_old_sets(tmp_path):
