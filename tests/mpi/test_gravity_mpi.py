@@ -118,3 +118,24 @@ def test_combined_walk_two_ranks_bit_identical_to_the_separate_search(tmp_path):
     for k in a:
         assert np.array_equal(a[k], b[k]), k
     assert m2["conservation"] == m1["conservation"] and m2["errors"] == m1["errors"]
+
+
+def test_polytrope_two_ranks_agree_with_one_at_theta_zero(tmp_path):
+    # the polytrope scene reduced (12^3 lattice inside the sphere, 10 fixed steps of the
+    # relaxation, merging on): self-gravity as the direct sum on both; after 10 steps of the
+    # whole scheme the two runs agree to round-off (bound 1e-10 relative, as the forces at t = 0;
+    # measured 3.8e-16)
+    ov = ["particles.n=[12,12,12]", "gravity.theta=0.0", "gravity.eps=0.14", "time.dt_fixed=5e-3",
+          "time.t_end=0.05", "output.times=[]", "output.plots=false"]
+    m1 = launch_scene("gravity/polytrope.toml", ov, None, tmp_path / "one")
+    m2 = launch_scene("gravity/polytrope.toml", ov, 2, tmp_path / "two")
+    assert m2["ranks"] == 2 and min(m2["local_particles_per_rank"]) > 0
+    assert m1["steps"] == m2["steps"] >= 10
+    a, b = _snapshot(tmp_path / "one", 1), _snapshot(tmp_path / "two", 1)
+    assert np.array_equal(a["ParticleIDs"], b["ParticleIDs"])
+    for k in ("Coordinates", "Velocities", "Density", "InternalEnergy", "Acceleration", "Potential"):
+        x, y = a[k], b[k]
+        scale = np.max(np.abs(x))
+        assert np.max(np.abs(x - y)) <= 1e-10 * scale, (k, float(np.max(np.abs(x - y)) / scale))
+    for k, v in m1["errors"].items():
+        assert abs(m2["errors"][k] - v) <= 1e-10 * max(1.0, abs(v)), k

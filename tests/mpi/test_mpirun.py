@@ -51,6 +51,9 @@ CASES = {
     "individual_gravity": ("gravity/collapse_isothermal.toml", "particles.n=[10,10,10]",
                            "time.cfl_mode=strict", "time.stepping=individual", "time.t_end=0.2",
                            "output.times=[]"),
+    # the adiabatic collapse in the eq.-19 well (external gravity, the drag, variable h), fixed steps
+    "collapse_adiabatic": ("gravity/collapse_adiabatic.toml", "particles.n=[10,10,10]", "time.dt_fixed=2e-3",
+                           "time.t_end=0.04", "output.times=[]"),
     # ideal MHD, gradient form: the field in the fits, the halo and the snapshot
     "mhd_wave": ("mhd/linear_wave.toml", "time.dt_fixed=1e-3", "time.t_end=0.05", "output.times=[]"),
     # ideal MHD, conservative form on pseudo-random particles (Maxwell stress through the adjoint)
