@@ -299,6 +299,7 @@ def chart(rows: list[dict], title: str, ylabel: str, path: Path, peers: list[dic
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     target, who = fastest(rows)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -315,6 +316,9 @@ def chart(rows: list[dict], title: str, ylabel: str, path: Path, peers: list[dic
         ax.axhline(target, color="grey", lw=0.8, ls=":")
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
+        for axis, (lo, hi) in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            if hi > 10.0 * lo:   # a decade or more has major labels: unlabelled minor ticks (no overprint)
+                axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ranks = max(int(float(r.get("ranks", 1))) for r in rows)
     axes[0].set_xlabel("wall time [s] (one core)" if ranks == 1 else f"wall time [s] ({ranks} ranks, whole command)")
     axes[1].set_xlabel({"per_wavelength": "particles per wavelength"}.get(xkey, xkey))
