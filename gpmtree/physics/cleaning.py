@@ -241,19 +241,23 @@ class PoissonCleaning(PhysicsModule):
         for k in range(int(self.cfg["passes"])):
             if k > 0:
                 divb = self.fitted_divb(sim)
-            delta = self.project(sim, divb)
-            p.b[:, :n] += delta
-            if sim.bins is not None:    # the field at the start of each particle's step jumps too,
-                p.b_0[:, :n] += delta   # so that its prediction b_0 + (t - t0) db stays the new field
+            self._shift(sim, self.project(sim, divb))
         if int(self.cfg["discrete_iterations"]) > 0:
-            delta = self.discrete_correction(sim)
-            p.b[:, :n] += delta
-            if sim.bins is not None:
-                p.b_0[:, :n] += delta
+            self._shift(sim, self.discrete_correction(sim))
         p.clean_de[:n] += e0 - vol * np.sum(p.b[:, :n] ** 2, axis=0) / (2.0 * FOUR_PI)
         sim.counters.cleanings += 1
         w = sim.counters.wall
         w["cleaning"] = w.get("cleaning", 0.0) + time.perf_counter() - t0
+
+    @staticmethod
+    def _shift(sim: "Simulation", delta: np.ndarray) -> None:
+        """b += delta at the local particles; with individual time steps the field at the start
+        of each particle's step jumps too, so that its prediction b_0 + (t - t0) db stays the new
+        field."""
+        n = sim.p.nloc
+        sim.p.b[:, :n] += delta
+        if sim.bins is not None:
+            sim.p.b_0[:, :n] += delta
 
     def discrete_correction(self, sim: "Simulation") -> np.ndarray:
         """D* mu (ndim, nloc) with D D* mu = -D b (module docstring), from the current positions,
