@@ -266,13 +266,9 @@ class PoissonCleaning(PhysicsModule):
 
         p, nl, n, comm = sim.p, sim.nl, sim.p.nloc, sim.comm
         scheme = sim.scheme
-        order, weight = int(scheme.order), scheme.weight
-        bloc, _, _ = kernels.gpm_operators(order, p.pos, p.mass, p.h, nl.offsets, nl.indices, weight=weight)
-        nb, ndim, _ = bloc.shape
-        p.bop[:, :n] = bloc.reshape(nb * ndim, n, order="F")
-        p.refresh_ghosts(("bop", "b"))
-        gkj, ajk, gsum = kernels.gpm_pair_vectors(order, p.pos, p.mass, p.rho, p.h, scheme.operators(p), nl.offsets,
-                                                  nl.indices, weight=weight)
+        scheme.make_operators(p, nl, refresh=("b",))   # the last evaluation's are stale after a rebuild
+        gkj, ajk, gsum = kernels.gpm_pair_vectors(int(scheme.order), p.pos, p.mass, p.rho, p.h, scheme.operators(p),
+                                                  nl.offsets, nl.indices, weight=scheme.weight)
         vol = p.mass[:n] / p.rho[:n]
 
         def full(a: np.ndarray) -> np.ndarray:

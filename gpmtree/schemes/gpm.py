@@ -107,6 +107,18 @@ class GPMConservative(GPM):
             self.balance_iterations = getattr(self, "balance_iterations", 0) + st.iterations
             self.balance_residual_max = max(getattr(self, "balance_residual_max", 0.0), st.residual)
 
+    def make_operators(self, p: Particles, nl: NeighbourList, refresh: tuple[str, ...] = ()) -> None:
+        """Every local particle's operator rows from the current positions and lists into the
+        store's ``bop``, the ghosts' copies refreshed together with the fields ``refresh`` (one
+        exchange; collective).  For a consumer between evaluations (the discrete cleaning):
+        ``prepare`` makes them for an evaluation, with its extras (the reconstructed viscosity's
+        slopes, the rows of individual steps, the balance)."""
+        bloc, _, _ = kernels.gpm_operators(self.order, p.pos, p.mass, p.h, nl.offsets, nl.indices,
+                                           weight=self.weight)
+        nb, ndim, n = bloc.shape
+        p.bop[:, :n] = bloc.reshape(nb * ndim, n, order="F")
+        p.refresh_ghosts(("bop", *refresh))
+
     @staticmethod
     def operators(p: Particles) -> np.ndarray:
         """The store's operator rows as (nb, ndim, ntot) (a view)."""
